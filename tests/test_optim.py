@@ -1,0 +1,96 @@
+"""Adam and SGD against values computed by hand from Kingma & Ba's formulas."""
+
+import numpy as np
+import pytest
+
+from tinyrl.nn import Linear
+from tinyrl.optim import SGD, Adam
+
+
+def one_param_module(theta):
+    m = Linear(1, 1, dtype=np.float64)
+    m.params = {"w": np.array(theta, dtype=np.float64)}
+    m.grads = {"w": np.zeros_like(m.params["w"])}
+    return m
+
+
+def adam_by_hand(theta, grads, lr, b1, b2, eps, wd=0.0):
+    """Algorithm 1 of the paper, scalar by scalar, in plain Python floats."""
+    m = v = 0.0
+    out = []
+    for t, g in enumerate(grads, start=1):
+        g = g + wd * theta
+        m = b1 * m + (1 - b1) * g
+        v = b2 * v + (1 - b2) * g * g
+        m_hat, v_hat = m / (1 - b1 ** t), v / (1 - b2 ** t)
+        theta = theta - lr * m_hat / (v_hat ** 0.5 + eps)
+        out.append(theta)
+    return out
+
+
+@pytest.mark.parametrize("wd", [0.0, 1e-2])
+def test_adam_matches_the_paper(wd):
+    grads = [0.5, -1.5, 2.0, 0.1, -0.3]
+    mod = one_param_module([1.0])
+    opt = Adam(mod, lr=0.1, betas=(0.9, 0.999), eps=1e-8, weight_decay=wd)
+    expected = adam_by_hand(1.0, grads, 0.1, 0.9, 0.999, 1e-8, wd)
+    for g, want in zip(grads, expected):
+        mod.grads["w"][:] = g
+        opt.step()
+        assert mod.params["w"][0] == pytest.approx(want, rel=1e-12, abs=1e-15)
+    assert opt.t == len(grads)
+
+
+def test_adam_first_step_is_lr_times_sign():
+    """With bias correction the first step is exactly η · g/|g| (up to ε): the point of m̂, v̂."""
+    mod = one_param_module([0.0, 0.0])
+    opt = Adam(mod, lr=0.01)
+    mod.grads["w"][:] = [3.0, -1e-3]
+    opt.step()
+    np.testing.assert_allclose(mod.params["w"], [-0.01, 0.01], rtol=1e-4)
+
+
+def test_adam_state_roundtrip_continues_identically():
+    a, b = one_param_module([1.0, 2.0]), one_param_module([1.0, 2.0])
+    opt_a, opt_b = Adam(a, lr=0.05), Adam(b, lr=0.05)
+    for g in ([1.0, -2.0], [0.5, 0.5]):
+        a.grads["w"][:] = g
+        opt_a.step()
+    b.params["w"][:] = a.params["w"]
+    opt_b.load_state_dict(opt_a.state_dict())
+    for opt, mod in ((opt_a, a), (opt_b, b)):
+        mod.grads["w"][:] = [0.3, -0.7]
+        opt.step()
+    np.testing.assert_array_equal(a.params["w"], b.params["w"])
+
+
+def test_adam_flushes_moments_before_they_turn_subnormal():
+    """A parameter with zero gradient: m decays by β1 per step and would reach subnormals (slow)."""
+    mod = one_param_module(np.ones(4, np.float32))
+    mod.params["w"] = mod.params["w"].astype(np.float32)
+    mod.grads["w"] = np.zeros(4, np.float32)
+    opt = Adam(mod, lr=1e-3)
+    mod.grads["w"][:] = 1.0
+    opt.step()
+    mod.grads["w"][:] = 0.0
+    tiny = np.finfo(np.float32).tiny
+    for _ in range(2000):
+        opt.step()
+        for arr in (opt.m["w"], opt.v["w"]):
+            assert not np.any((arr != 0) & (np.abs(arr) < tiny)), f"subnormal moment at t={opt.t}"
+
+
+def test_sgd_with_weight_decay():
+    mod = one_param_module([2.0])
+    opt = SGD(mod, lr=0.1, weight_decay=0.5)
+    mod.grads["w"][:] = 1.0
+    opt.step()
+    assert mod.params["w"][0] == pytest.approx(2.0 - 0.1 * (1.0 + 0.5 * 2.0))
+
+
+def test_optimiser_updates_the_module_arrays_in_place():
+    lin = Linear(3, 2, rng=np.random.default_rng(0))
+    W = lin.params["W"]
+    lin.grads["W"][:] = 1.0
+    Adam(lin).step()
+    assert lin.params["W"] is W and np.all(W < Linear(3, 2, rng=np.random.default_rng(0)).params["W"])

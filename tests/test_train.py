@@ -1,0 +1,206 @@
+"""The shared training machinery: learning on Pendulum, resume, checkpoints, policies, CLI errors."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import tinyrl
+from tinyrl.checkpoint import load_npz, save_npz
+from tinyrl.cli import main
+from tinyrl.errors import TinyRLError
+from tinyrl.evaluate import evaluate
+from tinyrl.envs import make_env
+from tinyrl.train import new_run, train
+
+SMALL = {"hidden": [64, 64], "start_steps": 500, "batch_size": 128}
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("algo,seed", [("td3", 1), ("ddpg", 0)])
+def test_learns_pendulum(tmp_path, algo, seed):
+    """6,000 steps (about 6 s) take the greedy policy far above a uniform random one on the same
+    evaluation episodes: random scores about −1,200 to −1,500; a learned swing-up −150 to −700."""
+    run = new_run(algo, "Pendulum-v1", tmp_path / "run", seed=seed, agent_overrides=SMALL,
+                  run_overrides={"steps": 6000, "eval_every": 3000, "eval_episodes": 5})
+    train(run, progress=False)
+    trained = float(rows(run / "progress.csv")[-1]["eval_mean"])
+    env = make_env("Pendulum-v1")
+    env.action_space.seed(0)
+    random_mean = evaluate(lambda obs: env.action_space.sample(), env, 5, seed=1_000_000).mean()
+    assert random_mean < -900
+    assert trained > random_mean + 400 and trained > -800, f"trained {trained:.0f} vs random {random_mean:.0f}"
+
+
+def test_run_folder_contents_and_policy_api(tmp_path):
+    run = new_run("td3", "Pendulum-v1", tmp_path / "run", agent_overrides=SMALL,
+                  run_overrides={"steps": 700, "eval_every": 350, "eval_episodes": 2, "log_every": 100})
+    summary = train(run, progress=False)
+    assert summary["step"] == 700
+    for name in ("config.json", "progress.csv", "episodes.csv", "checkpoint.npz", "policy.npz", "best_policy.npz"):
+        assert (run / name).is_file(), name
+    config = json.loads((run / "config.json").read_text())
+    assert config["agent"]["hidden"] == [64, 64] and config["run"]["steps"] == 700
+    progress = rows(run / "progress.csv")
+    # a row every log_every steps, and one at each evaluation (every 350 steps)
+    assert [int(r["step"]) for r in progress] == [100, 200, 300, 350, 400, 500, 600, 700]
+    assert [r["eval_mean"] != "" for r in progress] == [False, False, False, True, False, False, False, True]
+    assert len(rows(run / "episodes.csv")) == 3                             # Pendulum: 200-step episodes
+    policy = tinyrl.load_policy(run)
+    obs = np.array([1.0, 0.0, 0.5], np.float32)
+    action = policy(obs)
+    assert action.shape == (1,) and -2.0 <= action[0] <= 2.0               # env units: [−2, 2]
+    assert policy(np.stack([obs, obs])).shape == (2, 1)
+    with pytest.raises(TinyRLError, match="observations of size 3"):
+        policy(np.zeros(4))
+
+
+def test_resume_continues_where_it_stopped(tmp_path):
+    over = {"steps": 1200, "eval_every": 600, "eval_episodes": 1, "log_every": 200, "checkpoint_every": 400}
+    run = new_run("td3", "Pendulum-v1", tmp_path / "run", agent_overrides=SMALL, run_overrides=over)
+    train(run, steps=800, progress=False)
+    arrays, state = load_npz(run / "checkpoint.npz")
+    assert state["step"] == 800 and json.loads(str(arrays["counters"]))["env_steps"] == 800
+    actor_at_800 = {k: v for k, v in arrays.items() if k.startswith("nets/actor/")}
+    # rows logged after the checkpoint (as after a kill) must be dropped on resume
+    with open(run / "progress.csv", "a") as f:
+        f.write("1000,5,1.0,1.0,,,,,,\n")
+    from tinyrl.train import build, RunConfig
+    summary = train(run, progress=False)
+    assert summary["step"] == 1200
+    steps = [int(r["step"]) for r in rows(run / "progress.csv")]
+    assert steps == [200, 400, 600, 800, 1000, 1200]                       # no gap, no duplicate
+    arrays, state = load_npz(run / "checkpoint.npz")
+    counters = json.loads(str(arrays["counters"]))
+    assert counters == {"env_steps": 1200, "critic_updates": 1200 - 500 + 1, "actor_updates": (1200 - 500 + 1) // 2}
+    assert int(arrays["buffer/size"]) == 1200
+    # and the resumed agent really started from the checkpoint's networks, not from a new init:
+    run_cfg, settings = RunConfig(**json.loads((run / "config.json").read_text())["run"]), \
+        json.loads((run / "config.json").read_text())["agent"]
+    _, fresh = build(run_cfg, settings)
+    assert any(not np.array_equal(fresh.actor.state[k[len("nets/actor/"):]], v) for k, v in actor_at_800.items())
+
+
+def test_interrupt_saves_a_good_checkpoint_and_resume_works(tmp_path):
+    """SIGINT mid-run: the loop finishes its step, writes the checkpoint, exits 130; resume completes."""
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "tinyrl.cli", "train", "td3", "--env", "Pendulum-v1", "--out", str(run),
+           "--steps", "100000", "--no-progress", "--set", "hidden=[32,32]", "--set", "start_steps=300",
+           "--run-set", "eval_every=50000", "--run-set", "log_every=100"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    deadline = time.time() + 60
+    while time.time() < deadline and not (run / "progress.csv").exists() or len(rows(run / "progress.csv")) < 5:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "checkpoint saved" in err and "--resume" in err
+    _, state = load_npz(run / "checkpoint.npz")
+    assert 500 <= state["step"] < 100000
+    assert main(["train", "--resume", str(run), "--steps", str(state["step"] + 200), "--no-progress"]) == 0
+    _, state2 = load_npz(run / "checkpoint.npz")
+    assert state2["step"] == state["step"] + 200
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")     # the overflow is the point
+def test_divergence_stops_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
+    """An absurd critic learning rate makes Q overflow: exit code 3, a message naming the loss, and
+    the checkpoint written before the blow-up still loads."""
+    code = main(["train", "td3", "--env", "Pendulum-v1", "--out", str(tmp_path / "run"), "--steps", "5000",
+                 "--no-progress", "--set", "critic_lr=1e30", "--set", "actor_lr=1e30", "--set", "start_steps=300",
+                 "--set", "hidden=[16,16]", "--checkpoint-every", "300"])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "non-finite" in err or "critic loss became" in err
+    assert "last good checkpoint" in err
+    arrays, state = load_npz(tmp_path / "run" / "checkpoint.npz")
+    assert state["step"] == 300 and all(np.all(np.isfinite(v)) for k, v in arrays.items() if k.startswith("nets/"))
+
+
+def test_corrupt_or_missing_checkpoint_is_a_clear_error(tmp_path, capsys):
+    run = new_run("td3", "Pendulum-v1", tmp_path / "run", agent_overrides=SMALL, run_overrides={"steps": 10})
+    (run / "checkpoint.npz").write_bytes(b"PK\x03\x04 this is not a zip file")
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 2
+    assert "corrupt or incomplete" in capsys.readouterr().err
+    assert main(["train", "--resume", str(tmp_path / "nowhere"), "--no-progress"]) == 2
+    assert "not a run folder" in capsys.readouterr().err
+    assert main(["eval", str(tmp_path / "nothing.npz")]) == 2
+    assert "no policy file" in capsys.readouterr().err
+
+
+def test_atomic_save_leaves_the_old_file_when_a_write_fails(tmp_path, monkeypatch):
+    path = tmp_path / "c.npz"
+    save_npz(path, {"x": np.arange(3)}, {"step": 1})
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+    monkeypatch.setattr(np, "savez", boom)
+    with pytest.raises(OSError):
+        save_npz(path, {"x": np.arange(5)}, {"step": 2})
+    arrays, meta = load_npz(path)
+    assert meta == {"step": 1} and arrays["x"].tolist() == [0, 1, 2]
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["train", "ppo", "--env", "Pendulum-v1"], "unknown algorithm 'ppo'"),
+    (["train", "td3", "--env", "NoSuchEnv-v0"], "cannot make environment 'NoSuchEnv-v0'"),
+    (["train", "td3", "--env", "CartPole-v1"], "continuous 1-D Box action space"),
+    (["train", "td3", "--env", "CarRacing-v3"], "flat 1-D Box"),
+    (["train", "td3", "--env", "FetchReach-v4"], "HER buffer"),
+    (["train", "td3", "--env", "Pendulum-v1", "--set", "learning_rate=1"], "unknown TD3Config settings"),
+    (["train", "td3", "--env", "Pendulum-v1", "--set", "actor_lr"], "expects key=value"),
+    (["train", "td3"], "needs ALGO and --env"),
+])
+def test_cli_errors_are_messages_not_tracebacks(tmp_path, capsys, argv, message):
+    code = main(argv + ["--out", str(tmp_path / "run"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()                    # nothing half-made is left behind
+
+
+def test_existing_run_folder_is_not_overwritten(tmp_path, capsys):
+    new_run("td3", "Pendulum-v1", tmp_path / "run", run_overrides={"steps": 10})
+    assert main(["train", "td3", "--env", "Pendulum-v1", "--out", str(tmp_path / "run")]) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_eval_cli_prints_and_writes_json(tmp_path, capsys):
+    run = new_run("ddpg", "Pendulum-v1", tmp_path / "run", agent_overrides=SMALL,
+                  run_overrides={"steps": 600, "eval_every": 600, "eval_episodes": 1})
+    train(run, progress=False)
+    capsys.readouterr()
+    assert main(["eval", str(run), "--episodes", "3", "--seed", "4", "--json", "--out", str(tmp_path / "e.json")]) == 0
+    line = json.loads(capsys.readouterr().out)
+    saved = json.loads((tmp_path / "e.json").read_text())
+    assert line["episodes"] == 3 and line["env"] == "Pendulum-v1" and len(saved["returns"]) == 3
+    assert line["min"] <= line["mean"] <= line["max"]
+    assert saved["mean"] == pytest.approx(np.mean(saved["returns"]), abs=1e-2)
+    assert main(["eval", str(run), "--env", "BipedalWalker-v3", "--episodes", "1"]) == 2
+    assert "trained on Pendulum-v1" in capsys.readouterr().err
+
+
+def test_plot_one_and_several_runs(tmp_path):
+    from tinyrl.plot import mean_band, plot_runs
+    for i, vals in enumerate(([1, 2, 3], [3, 4, 5])):
+        d = tmp_path / f"r{i}"
+        d.mkdir()
+        with open(d / "progress.csv", "w") as f:
+            f.write("step,eval_mean\n" + "".join(f"{(j + 1) * 10},{v}\n" for j, v in enumerate(vals)))
+    assert plot_runs([tmp_path / "r0"], tmp_path / "one.png").stat().st_size > 1000
+    assert plot_runs([tmp_path / "r0", tmp_path / "r1"], tmp_path / "two.png").stat().st_size > 1000
+    from tinyrl.plot import read_curve
+    grid, mean, half = mean_band([read_curve(tmp_path / "r0"), read_curve(tmp_path / "r1")])
+    np.testing.assert_allclose(mean, [2, 3, 4])
+    np.testing.assert_allclose(half, 1.96 * np.std([1, 3], ddof=1) / np.sqrt(2))     # = 1.96
+    with pytest.raises(TinyRLError, match="no column"):
+        plot_runs([tmp_path / "r0"], tmp_path / "x.png", metric="nope")

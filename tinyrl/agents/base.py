@@ -1,0 +1,121 @@
+"""What DDPG and TD3 (and SAC next) share that is not their algorithm: the hyperparameters they have
+in common, documented once, and the bookkeeping of saving and restoring an agent.
+
+The algorithm itself, line by line, is in each agent's own file.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from ..noise import GaussianNoise, LinearSchedule, OUNoise
+
+
+@dataclass
+class AgentConfig:
+    """Hyperparameters every off-policy actor-critic here uses. Each agent overrides the defaults.
+
+    Units: "env steps" count calls to env.step; "gradient steps" count critic updates.
+    """
+
+    hidden: tuple = (256, 256)
+    """Widths of the hidden layers of the actor and of each critic, e.g. (400, 300)."""
+    actor_lr: float = 1e-3
+    """Adam learning rate η of the actor."""
+    critic_lr: float = 1e-3
+    """Adam learning rate η of the critic(s)."""
+    critic_weight_decay: float = 0.0
+    """L2 weight decay λ of the critic's Adam (the DDPG paper: 1e-2); added to the gradient as λθ."""
+    gamma: float = 0.99
+    """Discount γ in y = r + γ (1 − d) Q′(s′, a′)."""
+    tau: float = 0.005
+    """Polyak rate τ in θ′ ← τθ + (1 − τ)θ′ (per target update)."""
+    batch_size: int = 256
+    """Minibatch size N (transitions per gradient step)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity in transitions; the oldest are overwritten."""
+    start_steps: int = 10_000
+    """Env steps of uniform random actions before the policy acts; gradient steps start after them too."""
+    noise: str = "gaussian"
+    """Exploration noise added to μ(s): "gaussian" (ε ~ N(0, σ²)) or "ou" (Ornstein–Uhlenbeck, θ = 0.15)."""
+    noise_sigma: float = 0.1
+    """Exploration noise scale σ, in units of the [−1, 1] action range."""
+    noise_sigma_final: float | None = None
+    """If set, σ decays linearly from noise_sigma to this value over noise_decay_steps env steps."""
+    noise_decay_steps: int = 1_000_000
+    """Env steps over which σ decays (used only with noise_sigma_final)."""
+    actor_norm: str | None = None
+    """Normalisation before each hidden activation of the actor: None, "batch" or "layer"."""
+    critic_action_layer: int = 0
+    """Which Linear layer of the critic receives the action: 0 = input (TD3), 1 = second layer (DDPG)."""
+    init: str = "pytorch"
+    """"pytorch": fan-in uniform everywhere; "ddpg": and U(±3e-3) output layers (Lillicrap et al.)."""
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "AgentConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} settings {sorted(unknown)}; known: {sorted(known)}")
+        values = dict(values)
+        if "hidden" in values:
+            values["hidden"] = tuple(values["hidden"])
+        return cls(**values)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def exploration_noise(cfg: AgentConfig, act_dim: int, rng) -> GaussianNoise | OUNoise:
+    """The exploration noise the config asks for (σ constant or linearly decayed)."""
+    sigma = cfg.noise_sigma
+    if cfg.noise_sigma_final is not None:
+        sigma = LinearSchedule(cfg.noise_sigma, cfg.noise_sigma_final, cfg.noise_decay_steps)
+    if cfg.noise == "gaussian":
+        return GaussianNoise(act_dim, sigma=sigma, rng=rng)
+    if cfg.noise == "ou":
+        return OUNoise(act_dim, sigma=sigma, rng=rng)
+    raise ValueError(f"unknown noise '{cfg.noise}': use 'gaussian' or 'ou'")
+
+
+class Agent:
+    """Saving and restoring: subclasses list their networks in ``self.nets`` and optimisers in
+    ``self.opts``; ``self.buffer``, ``self.noise``, ``self.rng`` and ``self.counters`` complete the state."""
+
+    name = "agent"
+
+    def act_greedy(self, obs: np.ndarray) -> np.ndarray:
+        """μ(s) without noise, in [−1, 1]^act_dim.   obs: (obs_dim,) -> (act_dim,)"""
+        actor = self.nets["actor"]
+        actor.eval()                                  # batch norm uses its running statistics
+        action = actor.forward(np.asarray(obs, np.float32)[None])[0]
+        actor.train()
+        return action
+
+    def state_dict(self) -> dict:
+        state = {}
+        for name, net in self.nets.items():
+            state.update({f"nets/{name}/{k}": v for k, v in net.state_dict().items()})
+        for name, opt in self.opts.items():
+            state.update({f"opts/{name}/{k}": v for k, v in opt.state_dict().items()})
+        state.update({f"buffer/{k}": v for k, v in self.buffer.state_dict().items()})
+        state.update({f"noise/{k}": v for k, v in self.noise.state_dict().items()})
+        state["rng"] = np.array(json.dumps(self.rng.bit_generator.state))
+        state["counters"] = np.array(json.dumps(self.counters))
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        def part(prefix):
+            return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+
+        for name, net in self.nets.items():
+            net.load_state_dict(part(f"nets/{name}/"))
+        for name, opt in self.opts.items():
+            opt.load_state_dict(part(f"opts/{name}/"))
+        self.buffer.load_state_dict(part("buffer/"))
+        self.noise.load_state_dict(part("noise/"))
+        self.rng.bit_generator.state = json.loads(str(state["rng"]))
+        self.counters.update(json.loads(str(state["counters"])))

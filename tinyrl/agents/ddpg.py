@@ -1,0 +1,152 @@
+"""DDPG: Deep Deterministic Policy Gradient (Lillicrap et al., 2016).
+
+Algorithm 1 of the paper, as reproduced in seeds 001, 002 and 004 (numbered here; the tags
+``# [n]`` below cite these lines):
+
+     1  Randomly initialize critic Q(s, a|θ^Q) and actor μ(s|θ^μ) with weights θ^Q and θ^μ
+     2  Initialize target networks Q′ and μ′ with weights θ^Q′ ← θ^Q, θ^μ′ ← θ^μ
+     3  Initialize replay buffer R
+     4  for episode = 1, M do
+     5      Initialize a random process N for action exploration; receive initial observation state s_1
+     6      for t = 1, T do
+     7          Select action a_t = μ(s_t|θ^μ) + N_t according to the current policy and exploration noise
+     8          Execute action a_t and observe reward r_t and new state s_{t+1}
+     9          Store transition (s_t, a_t, r_t, s_{t+1}) in R
+    10          Sample a random minibatch of N transitions (s_i, a_i, r_i, s_{i+1}) from R
+    11          Set y_i = r_i + γ Q′(s_{i+1}, μ′(s_{i+1}|θ^μ′)|θ^Q′)
+    12          Update critic by minimizing the loss: L = N⁻¹ Σ_i (y_i − Q(s_i, a_i|θ^Q))²
+    13          Update the actor policy using the sampled policy gradient:
+                    ∇_θμ J ≈ N⁻¹ Σ_i ∇_a Q(s, a|θ^Q)|_{s=s_i, a=μ(s_i)} ∇_θμ μ(s|θ^μ)|_{s_i}
+    14          Update the target networks:  θ^Q′ ← τ θ^Q + (1 − τ) θ^Q′,   θ^μ′ ← τ θ^μ + (1 − τ) θ^μ′
+    15      end for
+    16  end for
+
+┌─ Where this code departs from the pseudocode ────────────────────────────────────────────────────┐
+│ • The target is y = r + γ (1 − d) Q′(s′, μ′(s′)) with d = "terminated", never "truncated": at a     │
+│   time limit the target still bootstraps from s′ (the paper's pseudocode has no d at all).         │
+│ • The first ``start_steps`` env steps take uniform random actions and make no gradient steps.      │
+│ • The default noise is the paper's Ornstein–Uhlenbeck process (θ = 0.15, σ = 0.2); Gaussian noise   │
+│   (seed 002) and a decaying σ (seed 001) are options.                                               │
+│ • The exploratory action is clipped to [−1, 1]; actions live there and the runner rescales them.   │
+│ • "Minimizing the loss" in [12] and the ascent in [13] are one Adam step each.                     │
+│ • Minibatches are drawn uniformly with replacement.                                                  │
+│ • Episode resets and the move s_t ← s_{t+1} happen in tinyrl.envs.EnvRunner, shared by every agent. │
+└──────────────────────────────────────────────────────────────────────────────────────────────────────┘
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..buffers import ReplayBuffer
+from ..errors import DivergedError
+from ..losses import mse_loss, policy_loss
+from ..nn import MLP, clone, soft_update
+from ..optim import Adam
+from .base import Agent, AgentConfig, exploration_noise
+
+
+@dataclass
+class DDPGConfig(AgentConfig):
+    """The DDPG paper's defaults (section 7); the fields are documented in ``AgentConfig``."""
+
+    hidden: tuple = (400, 300)
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    critic_weight_decay: float = 1e-2
+    tau: float = 0.001
+    batch_size: int = 64
+    start_steps: int = 10_000
+    noise: str = "ou"
+    noise_sigma: float = 0.2
+    critic_action_layer: int = 1
+    init: str = "ddpg"
+
+
+class DDPG(Agent):
+    name = "ddpg"
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, seed: int = 0, dtype=np.float32) -> None:
+        self.cfg, self.obs_dim, self.act_dim = cfg, obs_dim, act_dim
+        self.rng = np.random.default_rng(seed)
+        sizes_pi, sizes_q = [obs_dim, *cfg.hidden, act_dim], [obs_dim, *cfg.hidden, 1]
+        common = dict(init=cfg.init, rng=self.rng, dtype=dtype)
+        joined = dict(join_at=cfg.critic_action_layer, join_dim=act_dim)   # where the critic takes a
+        # [1] critic Q(s, a|θ^Q) (the action joins at layer cfg.critic_action_layer) and actor μ(s|θ^μ)
+        self.critic = MLP(sizes_q, **joined, **common)
+        self.actor = MLP(sizes_pi, output_activation="tanh", norm=cfg.actor_norm, **common)
+        # [2] target networks θ^Q′ ← θ^Q, θ^μ′ ← θ^μ
+        self.critic_target = clone(self.critic)
+        self.actor_target = clone(self.actor).eval()
+        # [3] replay buffer R
+        self.buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, rng=self.rng)
+        self.critic_opt = Adam(self.critic, lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay)
+        self.actor_opt = Adam(self.actor, lr=cfg.actor_lr)
+        self.noise = exploration_noise(cfg, act_dim, self.rng)
+        self.counters = {"env_steps": 0, "critic_updates": 0, "actor_updates": 0}
+        self.nets = {"actor": self.actor, "critic": self.critic,
+                     "actor_target": self.actor_target, "critic_target": self.critic_target}
+        self.opts = {"actor": self.actor_opt, "critic": self.critic_opt}
+
+    def train_step(self, env) -> dict:
+        """One pass through lines [5]-[14] for the env step t = counters["env_steps"] + 1."""
+        cfg, t = self.cfg, self.counters["env_steps"]
+        # [5] a new episode (the runner has reset the env and holds s_1): reset the random process N
+        if env.new_episode:
+            self.noise.reset()
+        obs = env.obs
+        # [7] a_t = μ(s_t|θ^μ) + N_t  — uniform random actions before start_steps (see the box)
+        if t < cfg.start_steps:
+            action = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+        else:
+            action = np.clip(self.act_greedy(obs) + self.noise.sample(t), -1.0, 1.0)
+        # [8] execute a_t, observe r_t and s_{t+1} (d: terminated, kept apart from truncation)
+        reward, next_obs, terminated = env.step(action)
+        # [9] store (s_t, a_t, r_t, s_{t+1}, d_t) in R
+        self.buffer.add(obs, action, reward, next_obs, terminated)
+        self.counters["env_steps"] = t + 1
+        if t + 1 < max(cfg.start_steps, cfg.batch_size):
+            return {}
+        return self.update()
+
+    def update(self) -> dict:
+        """Lines [10]-[14]: one gradient step of the critic, then of the actor, then the targets."""
+        cfg = self.cfg
+        # [10] sample a random minibatch of N transitions (s_i, a_i, r_i, s_{i+1}, d_i) from R
+        b = self.buffer.sample(cfg.batch_size)
+
+        # [11] y_i = r_i + γ (1 − d_i) Q′(s_{i+1}, μ′(s_{i+1}|θ^μ′)|θ^Q′)
+        next_action = self.actor_target.forward(b.next_obs)                   # μ′(s′): (N, act_dim)
+        q_next = self.critic_target.forward(b.next_obs, next_action)          # (N, 1)
+        y = b.reward + cfg.gamma * (1.0 - b.terminated) * q_next
+
+        # [12] θ^Q ← θ^Q − η ∇ N⁻¹ Σ_i (y_i − Q(s_i, a_i|θ^Q))²   (one Adam step)
+        q = self.critic.forward(b.obs, b.action)                              # (N, 1)
+        critic_loss, dq = mse_loss(q, y)
+        self.critic.zero_grad()
+        self.critic.backward(dq, input_grad=False)
+        self.critic_opt.step()
+        self.counters["critic_updates"] += 1
+        metrics = {"critic_loss": critic_loss, "q": float(q.mean())}
+        if not np.isfinite(metrics["critic_loss"]):
+            raise DivergedError(f"DDPG critic loss became {metrics['critic_loss']} at gradient step "
+                                f"{self.counters['critic_updates']} (Q mean {metrics['q']})")
+
+        # [13] ∇_θμ J ≈ N⁻¹ Σ_i ∇_a Q(s, a|θ^Q)|_{a=μ(s_i)} ∇_θμ μ(s|θ^μ): the chain rule, written out
+        action_pi = self.actor.forward(b.obs)                                 # a = μ(s): (N, act_dim)
+        q_pi = self.critic.forward(b.obs, action_pi)                          # Q(s, a): (N, 1)
+        actor_loss, dq_pi = policy_loss(q_pi)                                 # −J and ∂(−J)/∂Q = −1/N
+        # ∂(−J)/∂a through the critic. CRUCIAL: param_grads=False, so the critic's gradients are not
+        # touched and no optimiser step follows: the critic stays exactly as it is.
+        _, da = self.critic.backward(dq_pi, param_grads=False)                # (N, act_dim)
+        self.actor.zero_grad()
+        self.actor.backward(da, input_grad=False)                             # ∂(−J)/∂θ^μ = ∂(−J)/∂a · ∂a/∂θ^μ
+        self.actor_opt.step()
+        self.counters["actor_updates"] += 1
+        metrics["actor_loss"] = actor_loss
+        # [14] θ^Q′ ← τ θ^Q + (1 − τ) θ^Q′,   θ^μ′ ← τ θ^μ + (1 − τ) θ^μ′
+        soft_update(self.critic_target, self.critic, cfg.tau)
+        soft_update(self.actor_target, self.actor, cfg.tau)
+        return metrics

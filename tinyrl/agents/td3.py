@@ -1,0 +1,173 @@
+"""TD3: Twin Delayed Deep Deterministic policy gradient (Fujimoto, van Hoof & Meger, 2018).
+
+Algorithm 1 of the paper, as reproduced in seeds 000, 001, 003 and 004 (numbered here; the tags
+``# [n]`` below cite these lines):
+
+     1  Initialize critic networks Q_θ1, Q_θ2, and actor network π_φ with random parameters θ1, θ2, φ
+     2  Initialize target networks θ′1 ← θ1, θ′2 ← θ2, φ′ ← φ
+     3  Initialize replay buffer B
+     4  for t = 1 to T do
+     5      Select action with exploration noise a ~ π_φ(s) + ε, ε ~ N(0, σ)
+     6      Execute a, observe reward r and new state s′
+     7      Store transition tuple (s, a, r, s′) in B
+     8      Sample mini-batch of N transitions (s, a, r, s′) from B
+     9      ã ← π_φ′(s′) + ε,  ε ~ clip(N(0, σ̃), −c, c)
+    10      y ← r + γ min_{i=1,2} Q_θ′i(s′, ã)
+    11      Update critics θi ← argmin_θi N⁻¹ Σ (y − Q_θi(s, a))²
+    12      if t mod d then
+    13          Update φ by the deterministic policy gradient:
+                    ∇_φ J(φ) = N⁻¹ Σ ∇_a Q_θ1(s, a)|_{a = π_φ(s)} ∇_φ π_φ(s)
+    14          Update target networks:  θ′i ← τ θi + (1 − τ) θ′i,   φ′ ← τ φ + (1 − τ) φ′
+    15      end if
+    16  end for
+
+TD3's three changes to DDPG: clipped double-Q learning (two critics, the min in [10]), target policy
+smoothing (the clipped noise in [9]), delayed policy and target updates ([12]).
+
+┌─ Where this code departs from the pseudocode ────────────────────────────────────────────────────┐
+│ • d in y = r + γ (1 − d) min Q′ is "terminated", never "truncated": at a time limit the target     │
+│   still bootstraps from s′ (the pseudocode omits d; the paper's code keeps it and so do we).        │
+│ • The first ``start_steps`` env steps take uniform random actions and make no gradient steps        │
+│   (the paper does the same for 10k/25k steps; its pseudocode doesn't show it).                       │
+│ • ã is clipped to the action range [−1, 1] after the noise is added (the paper's code does this).  │
+│ • "t mod d" counts gradient steps, not env steps (the same when one follows the other).             │
+│ • Actions live in [−1, 1]; the runner rescales them to the environment's bounds.                   │
+│ • Each "argmin" in [11] is one Adam step on the minibatch loss, as in the paper's code.             │
+│ • Minibatches are drawn uniformly with replacement.                                                  │
+│ • Episode resets and the move s ← s′ happen in tinyrl.envs.EnvRunner, shared by every agent.        │
+└──────────────────────────────────────────────────────────────────────────────────────────────────────┘
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..buffers import ReplayBuffer
+from ..errors import DivergedError
+from ..losses import mse_loss, policy_loss
+from ..nn import MLP, clone, soft_update
+from ..noise import GaussianNoise
+from ..optim import Adam
+from .base import Agent, AgentConfig, exploration_noise
+
+
+@dataclass
+class TD3Config(AgentConfig):
+    """The TD3 paper's defaults (its code: 256-256, lr 3e-4, batch 256); the fields shared with DDPG are
+    documented in ``AgentConfig``."""
+
+    hidden: tuple = (256, 256)
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    tau: float = 0.005
+    batch_size: int = 256
+    start_steps: int = 25_000
+    noise_sigma: float = 0.1
+    target_noise_sigma: float = 0.2
+    """σ̃ of the target policy smoothing noise in [9], in units of the [−1, 1] action range."""
+    target_noise_clip: float = 0.5
+    """c: the smoothing noise is clipped to [−c, c] in [9]."""
+    policy_delay: int = 2
+    """d: one actor update and one target update per d critic updates ([12])."""
+
+
+class TD3(Agent):
+    name = "td3"
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: TD3Config, seed: int = 0, dtype=np.float32) -> None:
+        self.cfg, self.obs_dim, self.act_dim = cfg, obs_dim, act_dim
+        self.rng = np.random.default_rng(seed)
+        sizes_pi, sizes_q = [obs_dim, *cfg.hidden, act_dim], [obs_dim, *cfg.hidden, 1]
+        common = dict(init=cfg.init, rng=self.rng, dtype=dtype)
+        joined = dict(join_at=cfg.critic_action_layer, join_dim=act_dim)   # where the critic takes a
+        # [1] critics Q_θ1, Q_θ2 (the action joins at layer cfg.critic_action_layer) and actor π_φ
+        self.critic1 = MLP(sizes_q, **joined, **common)
+        self.critic2 = MLP(sizes_q, **joined, **common)
+        self.actor = MLP(sizes_pi, output_activation="tanh", norm=cfg.actor_norm, **common)
+        # [2] target networks θ′1 ← θ1, θ′2 ← θ2, φ′ ← φ
+        self.critic1_target, self.critic2_target = clone(self.critic1), clone(self.critic2)
+        self.actor_target = clone(self.actor).eval()
+        # [3] replay buffer B
+        self.buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, rng=self.rng)
+        self.critic1_opt = Adam(self.critic1, lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay)
+        self.critic2_opt = Adam(self.critic2, lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay)
+        self.actor_opt = Adam(self.actor, lr=cfg.actor_lr)
+        self.noise = exploration_noise(cfg, act_dim, self.rng)
+        self.target_noise = GaussianNoise(act_dim, sigma=cfg.target_noise_sigma, clip=cfg.target_noise_clip,
+                                          rng=self.rng)
+        self.counters = {"env_steps": 0, "critic_updates": 0, "actor_updates": 0}
+        self.nets = {"actor": self.actor, "critic1": self.critic1, "critic2": self.critic2,
+                     "actor_target": self.actor_target, "critic1_target": self.critic1_target,
+                     "critic2_target": self.critic2_target}
+        self.opts = {"actor": self.actor_opt, "critic1": self.critic1_opt, "critic2": self.critic2_opt}
+
+    def train_step(self, env) -> dict:
+        """One pass through lines [5]-[15] for the env step t = counters["env_steps"] + 1."""
+        cfg, t = self.cfg, self.counters["env_steps"]
+        obs = env.obs
+        # [5] a = π_φ(s) + ε, ε ~ N(0, σ)  — uniform random actions before start_steps (see the box)
+        if t < cfg.start_steps:
+            action = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+        else:
+            action = np.clip(self.act_greedy(obs) + self.noise.sample(t), -1.0, 1.0)
+        # [6] execute a, observe r and s′ (d: terminated, kept apart from truncation)
+        reward, next_obs, terminated = env.step(action)
+        # [7] store (s, a, r, s′, d) in B
+        self.buffer.add(obs, action, reward, next_obs, terminated)
+        self.counters["env_steps"] = t + 1
+        if t + 1 < max(cfg.start_steps, cfg.batch_size):
+            return {}
+        return self.update()
+
+    def update(self) -> dict:
+        """Lines [8]-[15]: one gradient step of both critics; every d-th call also the actor and targets."""
+        cfg = self.cfg
+        # [8] sample a mini-batch of N transitions (s, a, r, s′, d) from B
+        b = self.buffer.sample(cfg.batch_size)
+        n = cfg.batch_size
+
+        # [9] ã = clip(π_φ′(s′) + clip(ε, −c, c), −1, 1),   ε ~ N(0, σ̃)      target policy smoothing
+        next_action = np.clip(self.actor_target.forward(b.next_obs) + self.target_noise.sample(batch=n), -1.0, 1.0)
+        # [10] y = r + γ (1 − d) min_{i=1,2} Q_θ′i(s′, ã)                     clipped double-Q
+        q1_next = self.critic1_target.forward(b.next_obs, next_action)        # (N, 1)
+        q2_next = self.critic2_target.forward(b.next_obs, next_action)        # (N, 1)
+        y = b.reward + cfg.gamma * (1.0 - b.terminated) * np.minimum(q1_next, q2_next)
+
+        # [11] θi ← θi − η ∇_θi N⁻¹ Σ (y − Q_θi(s, a))²,  i = 1, 2   (one Adam step each)
+        q1 = self.critic1.forward(b.obs, b.action)                            # (N, 1)
+        critic1_loss, dq1 = mse_loss(q1, y)
+        self.critic1.zero_grad()
+        self.critic1.backward(dq1, input_grad=False)
+        self.critic1_opt.step()
+        q2 = self.critic2.forward(b.obs, b.action)
+        critic2_loss, dq2 = mse_loss(q2, y)
+        self.critic2.zero_grad()
+        self.critic2.backward(dq2, input_grad=False)
+        self.critic2_opt.step()
+        self.counters["critic_updates"] += 1
+        metrics = {"critic_loss": 0.5 * (critic1_loss + critic2_loss), "q": float(q1.mean())}
+        if not np.isfinite(metrics["critic_loss"]):
+            raise DivergedError(f"TD3 critic loss became {metrics['critic_loss']} at gradient step "
+                                f"{self.counters['critic_updates']} (Q mean {metrics['q']})")
+
+        # [12] if t mod d: the delayed policy update
+        if self.counters["critic_updates"] % cfg.policy_delay == 0:
+            # [13] ∇_φ J = N⁻¹ Σ ∇_a Q_θ1(s, a)|_{a=π_φ(s)} ∇_φ π_φ(s): the chain rule, written out
+            action_pi = self.actor.forward(b.obs)                             # a = π_φ(s): (N, act_dim)
+            q_pi = self.critic1.forward(b.obs, action_pi)                     # Q_θ1(s, a): (N, 1)
+            actor_loss, dq_pi = policy_loss(q_pi)                             # −J and ∂(−J)/∂Q = −1/N
+            # ∂(−J)/∂a through critic 1. CRUCIAL: param_grads=False, so the critic's gradients are not
+            # touched and no optimiser step follows: the critic stays exactly as it is.
+            _, da = self.critic1.backward(dq_pi, param_grads=False)           # (N, act_dim)
+            self.actor.zero_grad()
+            self.actor.backward(da, input_grad=False)                         # ∂(−J)/∂φ = ∂(−J)/∂a · ∂a/∂φ
+            self.actor_opt.step()
+            self.counters["actor_updates"] += 1
+            metrics["actor_loss"] = actor_loss
+            # [14] θ′i ← τ θi + (1 − τ) θ′i,   φ′ ← τ φ + (1 − τ) φ′
+            soft_update(self.critic1_target, self.critic1, cfg.tau)
+            soft_update(self.critic2_target, self.critic2, cfg.tau)
+            soft_update(self.actor_target, self.actor, cfg.tau)
+        return metrics

@@ -1,0 +1,96 @@
+"""Optimisers that update a module's ``params`` in place from its ``grads``.
+
+The state (Adam's m, v, t) is plain dicts you can print, and is saved with every checkpoint.
+Neither optimiser zeroes the gradients: call ``module.zero_grad()`` before each backward pass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class SGD:
+    """θ ← θ − η (g + λ θ)   (λ: L2 weight decay added to the gradient)."""
+
+    def __init__(self, module, lr: float = 1e-2, weight_decay: float = 0.0) -> None:
+        self.params, self.grads = module.params, module.grads
+        self.lr, self.weight_decay = lr, weight_decay
+
+    def step(self) -> None:
+        for k, theta in self.params.items():
+            g = self.grads[k]
+            if self.weight_decay:
+                g = g + self.weight_decay * theta
+            theta -= self.lr * g
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+class Adam:
+    """Kingma & Ba (2015), Algorithm 1, with optional L2 weight decay (as in DDPG's critic, λ = 1e-2).
+
+    For every parameter θ with gradient g, at step t = 1, 2, …:
+        g  ← g + λ θ                       (L2 penalty λ/2 ‖θ‖², added to the gradient)
+        m  ← β1 m + (1 − β1) g             biased first moment
+        v  ← β2 v + (1 − β2) g²            biased second moment
+        m̂  = m / (1 − β1ᵗ)                 bias-corrected first moment
+        v̂  = v / (1 − β2ᵗ)                 bias-corrected second moment
+        θ  ← θ − η m̂ / (√v̂ + ε)
+    """
+
+    def __init__(self, module, lr: float = 1e-3, betas=(0.9, 0.999), eps: float = 1e-8,
+                 weight_decay: float = 0.0) -> None:
+        self.params, self.grads = module.params, module.grads
+        self.lr, (self.beta1, self.beta2), self.eps, self.weight_decay = lr, betas, eps, weight_decay
+        self.m = {k: np.zeros_like(p) for k, p in self.params.items()}
+        self.v = {k: np.zeros_like(p) for k, p in self.params.items()}
+        self.t = 0
+
+    # A parameter whose gradient is exactly 0 for a while (a dead ReLU unit) has m shrink by β1 every
+    # step; after a few hundred steps it reaches float32's subnormal range (< 1.2e-38), where x86
+    # arithmetic is about 100x slower: we measured 20% of m subnormal on BipedalWalker and Adam running
+    # 6x slower. Every FLUSH_EVERY steps, moments below FLUSH_BELOW are set to exactly 0. From 1e-30,
+    # m needs 175 steps of decay (0.9^175 ≈ 1e-8) to become subnormal, so none ever does; the change to
+    # the update is below 1e-30, far under float32's resolution of any parameter.
+    FLUSH_EVERY, FLUSH_BELOW = 100, 1e-30
+
+    def step(self) -> None:
+        self.t += 1
+        b1, b2 = self.beta1, self.beta2
+        bias_correction1 = 1.0 - b1 ** self.t
+        bias_correction2 = 1.0 - b2 ** self.t
+        for k, theta in self.params.items():
+            g, m, v = self.grads[k], self.m[k], self.v[k]
+            if self.weight_decay:
+                g = g + self.weight_decay * theta
+            m *= b1
+            m += (1.0 - b1) * g                                # m ← β1 m + (1 − β1) g
+            v *= b2
+            v += (1.0 - b2) * np.square(g)                     # v ← β2 v + (1 − β2) g²
+            # θ ← θ − η m̂ / (√v̂ + ε)  with  m̂ = m / (1 − β1ᵗ),  √v̂ = √v / √(1 − β2ᵗ);
+            # the same numbers as dividing m and v first, with fewer passes over the arrays.
+            denom = np.sqrt(v)
+            denom *= 1.0 / np.sqrt(bias_correction2)
+            denom += self.eps
+            update = m / denom
+            update *= self.lr / bias_correction1
+            theta -= update
+            if self.t % self.FLUSH_EVERY == 0:
+                m[np.abs(m) < self.FLUSH_BELOW] = 0.0
+                v[v < self.FLUSH_BELOW] = 0.0
+
+    def state_dict(self) -> dict:
+        state = {"t": np.array(self.t)}
+        state.update({f"m.{k}": v.copy() for k, v in self.m.items()})
+        state.update({f"v.{k}": v.copy() for k, v in self.v.items()})
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self.t = int(state["t"])
+        for k in self.params:
+            self.m[k][...] = state[f"m.{k}"]
+            self.v[k][...] = state[f"v.{k}"]
