@@ -28,7 +28,7 @@ import numpy as np
 
 from .agents import AGENTS
 from .checkpoint import load_npz, save_npz
-from .envs import EnvRunner, make_env
+from .envs import ActionScaler, EnvRunner, make_env
 from .errors import DivergedError, TinyRLError
 from .evaluate import evaluate
 from .policy import load_policy, save_policy
@@ -239,8 +239,8 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
 
 def agent_policy(agent, env):
     """obs -> env action, greedy, straight from the live agent (what evaluation runs during training)."""
-    low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
-    return lambda obs: low + (agent.act_greedy(obs) + 1.0) * 0.5 * (high - low)
+    scaler = ActionScaler(env.action_space.low, env.action_space.high)
+    return lambda obs: scaler.to_env(agent.act_greedy(obs))
 
 
 def _postfix(row, best):

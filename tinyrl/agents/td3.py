@@ -106,6 +106,9 @@ class TD3(Agent):
     def train_step(self, env) -> dict:
         """One pass through lines [5]-[15] for the env step t = counters["env_steps"] + 1."""
         cfg, t = self.cfg, self.counters["env_steps"]
+        # (not in the pseudocode) a new episode: reset the exploration noise; only OU noise has a state
+        if env.new_episode:
+            self.noise.reset()
         obs = env.obs
         # [5] a = π_φ(s) + ε, ε ~ N(0, σ)  — uniform random actions before start_steps (see the box)
         if t < cfg.start_steps:
