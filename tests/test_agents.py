@@ -78,6 +78,16 @@ def assert_off_kinks(mlp, x, joined=None):
     assert margin > 1e-4, f"a ReLU input is {margin:.1e} from its kink: pick another batch seed"
 
 
+def targets_seen_by_the_critic_loss(agent, monkeypatch):
+    """Run agent.update() and return every target y its mse_loss received."""
+    import importlib
+    mod = importlib.import_module(f"tinyrl.agents.{agent.name}")
+    seen, real = [], mod.mse_loss
+    monkeypatch.setattr(mod, "mse_loss", lambda q, y: (seen.append(y.copy()), real(q, y))[1])
+    agent.update()
+    return seen
+
+
 def spy(obj, method, record, snapshot):
     """Wrap obj.method so each call first appends snapshot() to record."""
     real = getattr(obj, method)
@@ -233,7 +243,7 @@ def test_each_line_runs_as_often_as_the_pseudocode_says(algo, delay, monkeypatch
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "td3"])
-def test_truncation_is_bootstrapped_and_termination_is_not(algo):
+def test_truncation_is_bootstrapped_and_termination_is_not(algo, monkeypatch):
     # What the runner stores: a time limit is d = 0, a real ending d = 1.
     for env, flag in ((ToyEnv(trunc_at=4), 0.0), (ToyEnv(term_at=4), 1.0)):
         agent = make_agent(algo, dtype=np.float32, start_steps=100)
@@ -244,41 +254,24 @@ def test_truncation_is_bootstrapped_and_termination_is_not(algo):
         assert agent.buffer.terminated[[0, 1, 2, 4, 5, 6], 0].sum() == 0
         assert runner.episodes == 2
     # What the target does with it: y = r where d = 1, y = r + γ [min] Q′(s′, ã) where d = 0.
-    import tinyrl.agents.ddpg as ddpg_mod
-    import tinyrl.agents.td3 as td3_mod
     agent = make_agent(algo)
     term = np.zeros((N, 1), bool)
     term[::2] = True
     b = fixed_batch(3, terminated=term)
     noise = prepare(agent, b)
     expected = target_y(agent, b, noise)
-    mod = td3_mod if algo == "td3" else ddpg_mod
-    targets = []
-    real = mod.mse_loss
-    mod.mse_loss = lambda q, y: (targets.append(y.copy()), real(q, y))[1]
-    try:
-        agent.update()
-    finally:
-        mod.mse_loss = real
-    y = targets[0]
+    y = targets_seen_by_the_critic_loss(agent, monkeypatch)[0]
     np.testing.assert_array_equal(y[::2], b.reward[::2])                     # terminated: no bootstrap
     assert np.all(y[1::2] != b.reward[1::2])                                # not terminated: bootstrap
     np.testing.assert_allclose(y, expected, rtol=1e-12)
 
 
-def test_td3_target_uses_clipped_noise_and_the_smaller_critic():
+def test_td3_target_uses_clipped_noise_and_the_smaller_critic(monkeypatch):
     agent = make_agent("td3")
     agent.critic2_target.params["4.b"] += 5.0        # critic 2's target now reads higher everywhere
     b = fixed_batch(4, terminated=np.zeros((N, 1), bool))
     noise = prepare(agent, b)
-    seen = []
-    import tinyrl.agents.td3 as td3_mod
-    real = td3_mod.mse_loss
-    td3_mod.mse_loss = lambda q, y: (seen.append(y.copy()), real(q, y))[1]
-    try:
-        agent.update()
-    finally:
-        td3_mod.mse_loss = real
+    seen = targets_seen_by_the_critic_loss(agent, monkeypatch)
     a_tilde = np.clip(agent.actor_target.forward(b.next_obs) + noise, -1, 1)
     q1 = agent.critic1_target.forward(b.next_obs, a_tilde)
     np.testing.assert_allclose(seen[0], b.reward + agent.cfg.gamma * q1, rtol=1e-12)   # the min picked Q′1
@@ -315,3 +308,16 @@ def test_agent_state_roundtrip_continues_identically(algo):
     for name in a.nets:
         for k, v in a.nets[name].state.items():
             np.testing.assert_array_equal(b.nets[name].state[k], v)
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_ou_noise_resets_at_each_episode_start_and_bn_actor_acts_on_one_state(algo):
+    agent = make_agent(algo, dtype=np.float32, start_steps=0, noise="ou", actor_norm="batch", batch_size=4)
+    runner = EnvRunner(ToyEnv(trunc_at=5), seed=0)
+    seen = []
+    real_reset = agent.noise.reset
+    agent.noise.reset = lambda: (seen.append(agent.counters["env_steps"]), real_reset())
+    for _ in range(12):
+        agent.train_step(runner)                       # batch norm in eval mode for single states
+    assert seen == [0, 5, 10]                          # before the first action of each episode
+    assert np.all(np.abs(agent.buffer.action[:12]) <= 1.0)

@@ -17,7 +17,7 @@ from tinyrl.cli import main
 from tinyrl.errors import TinyRLError
 from tinyrl.evaluate import evaluate
 from tinyrl.envs import make_env
-from tinyrl.train import new_run, train
+from tinyrl.train import RunConfig, build, new_run, train
 
 SMALL = {"hidden": [64, 64], "start_steps": 500, "batch_size": 128}
 
@@ -75,7 +75,6 @@ def test_resume_continues_where_it_stopped(tmp_path):
     # rows logged after the checkpoint (as after a kill) must be dropped on resume
     with open(run / "progress.csv", "a") as f:
         f.write("1000,5,1.0,1.0,,,,,,\n")
-    from tinyrl.train import build, RunConfig
     summary = train(run, progress=False)
     assert summary["step"] == 1200
     steps = [int(r["step"]) for r in rows(run / "progress.csv")]
@@ -85,9 +84,8 @@ def test_resume_continues_where_it_stopped(tmp_path):
     assert counters == {"env_steps": 1200, "critic_updates": 1200 - 500 + 1, "actor_updates": (1200 - 500 + 1) // 2}
     assert int(arrays["buffer/size"]) == 1200
     # and the resumed agent really started from the checkpoint's networks, not from a new init:
-    run_cfg, settings = RunConfig(**json.loads((run / "config.json").read_text())["run"]), \
-        json.loads((run / "config.json").read_text())["agent"]
-    _, fresh = build(run_cfg, settings)
+    config = json.loads((run / "config.json").read_text())
+    _, fresh = build(RunConfig(**config["run"]), config["agent"])
     assert any(not np.array_equal(fresh.actor.state[k[len("nets/actor/"):]], v) for k, v in actor_at_800.items())
 
 
