@@ -48,6 +48,10 @@ def plot_runs(runs, out, metric: str = "eval_mean", title: str | None = None) ->
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     if len(curves) == 1:
         ax.plot(*curves[0], lw=1.8, label=Path(runs[0]).name)
+        if metric == "eval_mean":                      # one run: shade ± the std over eval episodes
+            steps, std = read_curve(runs[0], "eval_std")
+            mean = curves[0][1]
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, label="± std over evaluation episodes")
     else:
         for s, v in curves:
             ax.plot(s, v, lw=0.6, alpha=0.35, color="tab:blue")

@@ -102,12 +102,13 @@ class DDPG(Agent):
             action = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
         else:
             action = np.clip(self.act_greedy(obs) + self.noise.sample(t), -1.0, 1.0)
-        # [8] execute a_t, observe r_t and s_{t+1} (d: terminated, kept apart from truncation)
+        # [8] execute a_t, observe r_t and s_{t+1}. CRUCIAL: d is "terminated" only; a time-limit
+        #     truncation stores d = 0, so the target still bootstraps from s_{t+1} there (see the box)
         reward, next_obs, terminated = env.step(action)
         # [9] store (s_t, a_t, r_t, s_{t+1}, d_t) in R
         self.buffer.add(obs, action, reward, next_obs, terminated)
         self.counters["env_steps"] = t + 1
-        if t + 1 < max(cfg.start_steps, cfg.batch_size):
+        if t + 1 < max(cfg.start_steps, cfg.batch_size):   # no gradient steps during the random warm-up
             return {}
         return self.update()
 

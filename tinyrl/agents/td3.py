@@ -115,12 +115,13 @@ class TD3(Agent):
             action = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
         else:
             action = np.clip(self.act_greedy(obs) + self.noise.sample(t), -1.0, 1.0)
-        # [6] execute a, observe r and s′ (d: terminated, kept apart from truncation)
+        # [6] execute a, observe r and s′. CRUCIAL: d is "terminated" only; a time-limit truncation
+        #     stores d = 0, so the target still bootstraps from s′ there (see the box)
         reward, next_obs, terminated = env.step(action)
         # [7] store (s, a, r, s′, d) in B
         self.buffer.add(obs, action, reward, next_obs, terminated)
         self.counters["env_steps"] = t + 1
-        if t + 1 < max(cfg.start_steps, cfg.batch_size):
+        if t + 1 < max(cfg.start_steps, cfg.batch_size):   # no gradient steps during the random warm-up
             return {}
         return self.update()
 
@@ -132,7 +133,8 @@ class TD3(Agent):
         n = cfg.batch_size
 
         # [9] ã = clip(π_φ′(s′) + clip(ε, −c, c), −1, 1),   ε ~ N(0, σ̃)      target policy smoothing
-        next_action = np.clip(self.actor_target.forward(b.next_obs) + self.target_noise.sample(batch=n), -1.0, 1.0)
+        smoothing = self.target_noise.sample(batch=n)                          # clip(ε, −c, c): (N, act_dim)
+        next_action = np.clip(self.actor_target.forward(b.next_obs) + smoothing, -1.0, 1.0)
         # [10] y = r + γ (1 − d) min_{i=1,2} Q_θ′i(s′, ã)                     clipped double-Q
         q1_next = self.critic1_target.forward(b.next_obs, next_action)        # (N, 1)
         q2_next = self.critic2_target.forward(b.next_obs, next_action)        # (N, 1)
