@@ -202,3 +202,9 @@ def test_plot_one_and_several_runs(tmp_path):
     np.testing.assert_allclose(half, 1.96 * np.std([1, 3], ddof=1) / np.sqrt(2))     # = 1.96
     with pytest.raises(TinyRLError, match="no column"):
         plot_runs([tmp_path / "r0"], tmp_path / "x.png", metric="nope")
+
+
+def test_gradcheck_command(capsys):
+    assert main(["gradcheck"]) == 0
+    out = capsys.readouterr().out
+    assert "critic, action at layer 1 (DDPG)" in out and "all backward passes agree" in out
