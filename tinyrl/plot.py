@@ -27,6 +27,11 @@ def read_curve(run_dir, metric: str = "eval_mean"):
     return np.array(steps), np.array(values)
 
 
+def _has_column(run_dir, name: str) -> bool:
+    with open(Path(run_dir) / "progress.csv", newline="") as f:
+        return name in (csv.DictReader(f).fieldnames or [])
+
+
 def mean_band(curves):
     """Runs on a common step grid (the steps all runs reached): -> steps, mean, half-width 1.96·SE."""
     common = sorted(set.intersection(*(set(s.tolist()) for s, _ in curves)))
@@ -48,7 +53,7 @@ def plot_runs(runs, out, metric: str = "eval_mean", title: str | None = None) ->
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     if len(curves) == 1:
         ax.plot(*curves[0], lw=1.8, label=Path(runs[0]).name)
-        if metric == "eval_mean":                      # one run: shade ± the std over eval episodes
+        if metric == "eval_mean" and _has_column(runs[0], "eval_std"):   # shade ± std over eval episodes
             steps, std = read_curve(runs[0], "eval_std")
             mean = curves[0][1]
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2, label="± std over evaluation episodes")
