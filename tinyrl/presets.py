@@ -6,8 +6,10 @@ Each preset names only what it changes; the meaning and unit of every field is d
 config.json.
 """
 
-# Settings for the walker follow RL Baselines3 Zoo's tuned TD3/DDPG (γ = 0.98, lr 1e-3, σ = 0.1,
-# 10k random steps) with 256-256 networks; Pendulum's are the same, shorter.
+# Settings for the walker follow RL Baselines3 Zoo's tuned TD3 (γ = 0.98, lr 1e-3, σ = 0.1, 10k random
+# steps) with 256-256 networks. DDPG keeps the DDPG paper's learning rates (actor 1e-4, critic 1e-3):
+# with the actor at 1e-3 it did not learn to walk in 260k steps (its Q ran ~+8 while episodes returned
+# −120: the actor exploited the critic's errors; logs in results/attempts/). Pendulum's are shorter.
 PRESETS = {
     ("td3", "BipedalWalker-v3"): {
         "agent": dict(hidden=(256, 256), actor_lr=1e-3, critic_lr=1e-3, gamma=0.98, batch_size=256,
@@ -15,7 +17,7 @@ PRESETS = {
         "run": dict(steps=1_000_000, eval_every=20_000, eval_episodes=10),
     },
     ("ddpg", "BipedalWalker-v3"): {
-        "agent": dict(hidden=(256, 256), actor_lr=1e-3, critic_lr=1e-3, critic_weight_decay=0.0, gamma=0.98,
+        "agent": dict(hidden=(256, 256), actor_lr=1e-4, critic_lr=1e-3, critic_weight_decay=0.0, gamma=0.98,
                       tau=0.005, batch_size=256, start_steps=10_000, noise="gaussian", noise_sigma=0.1,
                       critic_action_layer=0, init="pytorch"),
         "run": dict(steps=1_000_000, eval_every=20_000, eval_episodes=10),
