@@ -35,8 +35,21 @@ def main():
         net.backward(dq, input_grad=False)
         opt.step()
 
+    # The same matrix products on their own, at these shapes: what BLAS itself reaches here.
+    linears = [l for l in net.layers if hasattr(l, "params") and "W" in l.params]
+    acts = [rng.standard_normal((N, l.params["W"].shape[0]), dtype=np.float32) for l in linears]
+    ups = [rng.standard_normal((N, l.params["W"].shape[1]), dtype=np.float32) for l in linears]
+
+    def products():
+        for j, (l, a, g) in enumerate(zip(linears, acts, ups)):
+            a @ l.params["W"]                      # forward
+            a.T @ g                                # dL/dW
+            if j > 0:                              # dL/dx (not needed for the first layer), as Linear does it:
+                g * l.params["W"].T if l.params["W"].shape[1] == 1 else g @ l.params["W"].T
+
     peak = _timing.peak_gflops()
     t_ours = _timing.best_time(step)
+    t_products = _timing.best_time(products)
     f = flops(SIZES, N)
     t_peak = f / (peak * 1e9)
     print(f"machine: {_timing.machine()}")
@@ -44,6 +57,9 @@ def main():
     print(f"MLP {SIZES}, batch {N}: {f / 1e6:.1f} MFLOP per forward+backward")
     print(f"tinyrl  forward+backward+Adam: {t_ours * 1e3:.3f} ms  ({f / t_ours / 1e9:.0f} GFLOP/s)")
     print(f"matrix products alone at peak: {t_peak * 1e3:.3f} ms  -> tinyrl takes {t_ours / t_peak:.2f}x that (goal <= 1.3x)")
+    print(f"the same products measured at these shapes: {t_products * 1e3:.3f} ms = {t_products / t_peak:.2f}x peak-time "
+          f"({f / t_products / 1e9:.0f} GFLOP/s); the rest of the step (ReLU, bias, Adam, losses) is "
+          f"{(t_ours - t_products) * 1e3:.3f} ms")
 
     torch = _timing.torch_or_none()
     if torch is None:

@@ -74,11 +74,12 @@ class Adam:
             # θ ← θ − η m̂ / (√v̂ + ε)  with  m̂ = m / (1 − β1ᵗ),  √v̂ = √v / √(1 − β2ᵗ);
             # the same numbers as dividing m and v first, with fewer passes over the arrays.
             denom = np.sqrt(v)
-            denom *= 1.0 / np.sqrt(bias_correction2)
+            denom *= 1.0 / bias_correction2 ** 0.5           # a Python float: float32 stays float32 (*)
             denom += self.eps
             update = m / denom
             update *= self.lr / bias_correction1
             theta -= update
+            # (*) a NumPy float64 scalar here would make the multiply run in float64, 8x slower.
             if self.t % self.FLUSH_EVERY == 0:
                 m[np.abs(m) < self.FLUSH_BELOW] = 0.0
                 v[v < self.FLUSH_BELOW] = 0.0
