@@ -53,6 +53,10 @@ def cmd_train(args) -> int:
         print(f"run folder: {run_dir}", file=sys.stderr)
     summary = train(run_dir, steps=args.steps if args.resume else None, progress=not args.no_progress)
     print(json.dumps(summary))
+    if summary["stopped"]:
+        print(f"tinyrl: interrupted at step {summary['step']}; checkpoint saved, continue with: "
+              f"tinyrl train --resume {run_dir}", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -143,7 +143,10 @@ class _StopFlag:
 
 
 def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
-    """Train (or resume) the run in ``run_dir`` until ``steps`` env steps (default: its config's)."""
+    """Train (or resume) the run in ``run_dir`` until ``steps`` env steps (default: its config's).
+
+    Returns a summary; ``summary["stopped"]`` is True when SIGINT/SIGTERM stopped it early (after a
+    checkpoint was written)."""
     run_dir = Path(run_dir)
     run, agent_settings = _read_config(run_dir)
     if steps is not None:
@@ -230,11 +233,8 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
             episode_log.close()
             env.close()
             eval_env.close()
-    summary = {"run": str(run_dir), "step": step, "stopped": stopped, "best_eval": state["best_eval"],
-               "wall_s": round(wall0 + time.perf_counter() - t0, 1)}
-    if stopped:
-        raise KeyboardInterrupt(f"stopped at step {step}; checkpoint saved, continue with: tinyrl train --resume {run_dir}")
-    return summary
+    return {"run": str(run_dir), "step": step, "stopped": stopped, "best_eval": state["best_eval"],
+            "wall_s": round(wall0 + time.perf_counter() - t0, 1)}
 
 
 def agent_policy(agent, env):
