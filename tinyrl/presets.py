@@ -8,8 +8,8 @@ config.json.
 
 # Settings for the walker follow RL Baselines3 Zoo's tuned TD3 (γ = 0.98, lr 1e-3, σ = 0.1, 10k random
 # steps) with 256-256 networks. DDPG keeps the DDPG paper's learning rates (actor 1e-4, critic 1e-3):
-# with the actor at 1e-3 it did not learn to walk in 260k steps (its Q ran ~+8 while episodes returned
-# −120: the actor exploited the critic's errors; logs in results/attempts/). Pendulum's are shorter.
+# with the actor at 1e-3 it did not learn to walk in 266k steps (its Q ran at +7 to +28 while episodes
+# returned −100 to −190: the actor exploited the critic's errors; logs in results/attempts/). Pendulum's are shorter.
 PRESETS = {
     ("td3", "BipedalWalker-v3"): {
         "agent": dict(hidden=(256, 256), actor_lr=1e-3, critic_lr=1e-3, gamma=0.98, batch_size=256,
