@@ -19,14 +19,14 @@ cfg = TD3Config(hidden=(64, 64), actor_lr=1e-3, critic_lr=1e-3, gamma=0.98, batc
 agent = TD3(env.observation_space.shape[0], env.action_space.shape[0], cfg, seed=1)
 runner = EnvRunner(env, seed=1)
 
-before = evaluate(agent_policy(agent, env), eval_env, episodes=5, seed=100).mean()
+before = evaluate(agent_policy(agent, env), eval_env, episodes=5, seed=100).returns.mean()
 print(f"untrained greedy policy: {before:8.1f}")
 for step in range(1, 6001):
     metrics = agent.train_step(runner)           # lines [5]-[15] of the pseudocode, once
     if step % 1000 == 0:
-        last = np.mean([r for r, _ in runner.finished[-5:]]) if runner.finished else float("nan")
+        last = np.mean([ret for ret, *_ in runner.finished[-5:]]) if runner.finished else float("nan")
         print(f"step {step:5d}  recent training return {last:8.1f}  Q {metrics.get('q', 0):8.2f}")
-after = evaluate(agent_policy(agent, env), eval_env, episodes=5, seed=100).mean()
+after = evaluate(agent_policy(agent, env), eval_env, episodes=5, seed=100).returns.mean()
 print(f"trained greedy policy:   {after:8.1f}")
 assert after > before + 300, "TD3 should clearly beat its untrained self; try another seed if not"
 print("Watch Q: it falls towards the (negative) discounted return the policy earns, then stops.")

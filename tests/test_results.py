@@ -22,7 +22,8 @@ RESULTS = sorted(p.parent for p in (Path(__file__).parent.parent / "results").gl
 def test_committed_evaluation_reproduces(folder, which):
     record = json.loads((folder / which).read_text())
     policy = folder / ("policy.npz" if which == "eval.json" else "best_policy.npz")
-    returns, env_id = eval_policy_path(policy, record["env"], episodes=3, seed=record["seed"])
+    result, env_id = eval_policy_path(policy, record["env"], episodes=3, seed=record["seed"])
+    returns = result.returns
     recorded = np.array(record["returns"][:3])
     if env_id.startswith("Pendulum"):
         np.testing.assert_allclose(returns, recorded, atol=0.01)

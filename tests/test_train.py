@@ -37,7 +37,7 @@ def test_learns_pendulum(tmp_path, algo, seed):
     trained = float(rows(run / "progress.csv")[-1]["eval_mean"])
     env = make_env("Pendulum-v1")
     env.action_space.seed(0)
-    random_mean = evaluate(lambda obs: env.action_space.sample(), env, 5, seed=1_000_000).mean()
+    random_mean = evaluate(lambda obs: env.action_space.sample(), env, 5, seed=1_000_000).returns.mean()
     assert random_mean < -900
     assert trained > random_mean + 400 and trained > -800, f"trained {trained:.0f} vs random {random_mean:.0f}"
 
@@ -119,7 +119,7 @@ def test_divergence_stops_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
                  "--set", "hidden=[16,16]", "--checkpoint-every", "300"])
     err = capsys.readouterr().err
     assert code == 3, err
-    assert "non-finite" in err or "critic loss became" in err
+    assert "non-finite" in err or "critic_loss became" in err or "holds NaN/inf" in err
     assert "last good checkpoint" in err
     arrays, state = load_npz(tmp_path / "run" / "checkpoint.npz")
     assert state["step"] == 300 and all(np.all(np.isfinite(v)) for k, v in arrays.items() if k.startswith("nets/"))
@@ -154,7 +154,6 @@ def test_atomic_save_leaves_the_old_file_when_a_write_fails(tmp_path, monkeypatc
     (["train", "td3", "--env", "NoSuchEnv-v0"], "cannot make environment 'NoSuchEnv-v0'"),
     (["train", "td3", "--env", "CartPole-v1"], "continuous 1-D Box action space"),
     (["train", "td3", "--env", "CarRacing-v3"], "flat 1-D Box"),
-    (["train", "td3", "--env", "FetchReach-v4"], "HER buffer"),
     (["train", "td3", "--env", "Pendulum-v1", "--set", "learning_rate=1"], "unknown TD3Config settings"),
     (["train", "td3", "--env", "Pendulum-v1", "--set", "actor_lr"], "expects key=value"),
     (["train", "td3"], "needs ALGO and --env"),
@@ -208,3 +207,71 @@ def test_gradcheck_command(capsys):
     assert main(["gradcheck"]) == 0
     out = capsys.readouterr().out
     assert "critic, action at layer 1 (DDPG)" in out and "all backward passes agree" in out
+
+
+# ----------------------------------------------------------------------------------------------------
+# SAC and goal environments on the shared machinery
+# ----------------------------------------------------------------------------------------------------
+def test_sac_learns_pendulum_and_logs_its_own_metrics(tmp_path):
+    """SAC through the same trainer: it beats a random policy by far in 6,000 steps, and progress.csv
+    carries the metrics SAC reports (α, entropy) with α learned downwards from 1."""
+    run = new_run("sac", "Pendulum-v1", tmp_path / "run", seed=0, agent_overrides=SMALL,
+                  run_overrides={"steps": 6000, "eval_every": 3000, "eval_episodes": 5})
+    train(run, progress=False)
+    progress = rows(run / "progress.csv")
+    assert {"alpha", "entropy", "critic_loss", "actor_loss", "q"} <= set(progress[0])
+    assert "noise_sigma" not in json.loads((run / "config.json").read_text())["agent"]   # SAC has no noise
+    assert float(progress[-1]["alpha"]) < 0.5
+    assert float(progress[-1]["eval_mean"]) > -800, progress[-1]
+    policy = tinyrl.load_policy(run)
+    assert policy.meta["head"] == "squashed_gaussian"
+    obs = np.array([1.0, 0.0, 0.5], np.float32)
+    # the policy file's greedy action is the live agent's tanh(μ(s)), rescaled to [−2, 2]
+    config = json.loads((run / "config.json").read_text())
+    _, agent = build(RunConfig(**config["run"]), config["agent"])
+    arrays, _ = load_npz(run / "checkpoint.npz")
+    agent.load_state_dict(arrays)
+    np.testing.assert_allclose(policy(obs), 2.0 * agent.act_greedy(obs), rtol=1e-5)
+
+
+GOAL_SMALL = {"hidden": [64, 64], "start_steps": 500, "batch_size": 128}
+
+
+def test_td3_with_her_learns_fetch_reach_and_reports_success(tmp_path, capsys):
+    """HER on by default for a goal environment: 2,500 steps take the greedy success rate from the
+    0.02 a zero action gets to far above it; eval --json reports success_rate beside mean."""
+    run = new_run("td3", "FetchReach-v4", tmp_path / "run", seed=0, agent_overrides=GOAL_SMALL,
+                  run_overrides={"steps": 2500, "eval_every": 2500, "eval_episodes": 20, "log_every": 500})
+    train(run, progress=False)
+    progress = rows(run / "progress.csv")
+    assert float(progress[-1]["eval_success"]) >= 0.5, progress[-1]
+    assert rows(run / "episodes.csv")[0]["success"] in ("0.0", "1.0")
+    capsys.readouterr()
+    assert main(["eval", str(run), "--episodes", "10", "--seed", "100", "--json"]) == 0
+    line = json.loads(capsys.readouterr().out)
+    assert line["success_rate"] >= 0.5 and "mean" in line
+    policy = tinyrl.load_policy(run)
+    assert policy.meta["normalized"] and policy.meta["layout"] == {"observation": 10, "achieved_goal": 3,
+                                                                   "desired_goal": 3}
+    env = make_env("FetchReach-v4")
+    obs, _ = env.reset(seed=3)
+    assert policy(obs).shape == (4,)
+    with pytest.raises(TinyRLError, match="dict observation"):
+        policy(obs["observation"])
+    arrays, _ = load_npz(run / "checkpoint.npz")
+    assert "buffer/normalizer/sum" in arrays and "buffer/episode_len" in arrays
+
+
+def test_her_none_and_resume_of_a_goal_run(tmp_path):
+    """--her none: a plain (normalised) replay buffer on the flattened dict; a goal run resumes."""
+    assert main(["train", "sac", "--env", "FetchReach-v4", "--her", "none", "--out", str(tmp_path / "run"),
+                 "--steps", "300", "--no-progress", "--set", "hidden=[16,16]", "--set", "start_steps=200",
+                 "--set", "batch_size=32", "--checkpoint-every", "200", "--eval-every", "300",
+                 "--eval-episodes", "1"]) == 0
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["agent"]["her"] == "none"
+    arrays, state = load_npz(tmp_path / "run" / "checkpoint.npz")
+    assert "buffer/next_obs" in arrays and arrays["buffer/obs"].shape[1] == 13          # concat(o, g)
+    assert main(["train", "--resume", str(tmp_path / "run"), "--steps", "400", "--no-progress"]) == 0
+    _, state = load_npz(tmp_path / "run" / "checkpoint.npz")
+    assert state["step"] == 400

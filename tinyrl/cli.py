@@ -47,9 +47,12 @@ def cmd_train(args) -> int:
         for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every", "reward_min"):
             if getattr(args, name) is not None:
                 run_overrides[name] = getattr(args, name)
+        agent_overrides = _key_values(args.set, "--set")
+        if args.her is not None:
+            agent_overrides["her"] = args.her
         out = Path(args.out or f"runs/{args.algo}-{args.env}-s{args.seed}")
         run_dir = new_run(args.algo, args.env, out, seed=args.seed, use_preset=not args.no_preset,
-                          agent_overrides=_key_values(args.set, "--set"), run_overrides=run_overrides)
+                          agent_overrides=agent_overrides, run_overrides=run_overrides)
         print(f"run folder: {run_dir}", file=sys.stderr)
     summary = train(run_dir, steps=args.steps if args.resume else None, progress=not args.no_progress)
     print(json.dumps(summary))
@@ -64,15 +67,19 @@ def cmd_eval(args) -> int:
     from .evaluate import summarize
     from .train import eval_policy_path
 
-    returns, env_id = eval_policy_path(args.policy, args.env, args.episodes, args.seed)
-    s = {"policy": str(args.policy), "env": env_id, "seed": args.seed, **summarize(returns)}
+    result, env_id = eval_policy_path(args.policy, args.env, args.episodes, args.seed)
+    s = {"policy": str(args.policy), "env": env_id, "seed": args.seed, **summarize(result)}
     if args.out:
-        Path(args.out).write_text(json.dumps({**s, "returns": [round(r, 3) for r in returns]}, indent=2) + "\n")
+        record = {**s, "returns": [round(r, 3) for r in result.returns]}
+        if result.successes is not None:
+            record["successes"] = [int(x) for x in result.successes]
+        Path(args.out).write_text(json.dumps(record, indent=2) + "\n")
     if args.json:
         print(json.dumps(s))
     else:
+        success = f", success rate {s['success_rate']:.2f}" if "success_rate" in s else ""
         print(f"{env_id}: {s['episodes']} episodes, seed {args.seed}: mean {s['mean']:.1f} ± {s['std']:.1f} "
-              f"(min {s['min']:.1f}, max {s['max']:.1f})")
+              f"(min {s['min']:.1f}, max {s['max']:.1f}){success}")
     return 0
 
 
@@ -95,7 +102,7 @@ def main(argv=None) -> int:
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train an agent (or --resume a run)")
-    t.add_argument("algo", nargs="?", help="ddpg or td3")
+    t.add_argument("algo", nargs="?", help="ddpg, td3 or sac")
     t.add_argument("--env", help="gymnasium id, e.g. BipedalWalker-v3 or Pendulum-v1")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--steps", type=int, help="total environment steps (default: the preset's)")
@@ -107,6 +114,8 @@ def main(argv=None) -> int:
     t.add_argument("--eval-every", type=int)
     t.add_argument("--eval-episodes", type=int)
     t.add_argument("--checkpoint-every", type=int)
+    t.add_argument("--her", choices=["future", "final", "episode", "none"],
+                   help="goal environments: HER relabelling strategy (default future; none switches HER off)")
     t.add_argument("--reward-min", type=float, help="training-only reward floor (shaping; off by default)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)

@@ -1,28 +1,47 @@
-"""Greedy evaluation: the environment's own, unmodified return, over seeded episodes."""
+"""Greedy evaluation: the environment's own, unmodified return (and success, for goal tasks), over
+seeded episodes."""
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
 
-def evaluate(policy, env, episodes: int, seed: int) -> np.ndarray:
-    """Run ``episodes`` episodes with env.reset(seed=seed + i) and return their returns, shape (episodes,).
+class Evaluation(NamedTuple):
+    """returns (episodes,); successes (episodes,) of 0/1 — ``info["is_success"]`` at each episode's last
+    step — or None when the environment reports no success."""
 
-    ``policy`` maps one observation to an action in the environment's units.
+    returns: np.ndarray
+    successes: np.ndarray | None
+
+
+def evaluate(policy, env, episodes: int, seed: int) -> Evaluation:
+    """Run ``episodes`` episodes with env.reset(seed=seed + i) and record their returns (and successes).
+
+    ``policy`` maps one observation (a goal environment's dict as it comes) to an action in the
+    environment's units.
     """
-    returns = np.zeros(episodes)
+    returns, successes = np.zeros(episodes), np.zeros(episodes)
+    has_success = False
     for i in range(episodes):
         obs, _ = env.reset(seed=seed + i)
-        done, total = False, 0.0
+        done, total, info = False, 0.0, {}
         while not done:
-            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            obs, reward, terminated, truncated, info = env.step(policy(obs))
             total += float(reward)
             done = terminated or truncated
         returns[i] = total
-    return returns
+        if "is_success" in info:       # goal tasks: did the last state reach the goal?
+            has_success = True
+            successes[i] = float(info["is_success"])
+    return Evaluation(returns, successes if has_success else None)
 
 
-def summarize(returns) -> dict:
-    returns = np.asarray(returns, float)
-    return {"episodes": int(returns.size), "mean": float(returns.mean()), "std": float(returns.std()),
-            "min": float(returns.min()), "max": float(returns.max())}
+def summarize(evaluation: Evaluation) -> dict:
+    returns = np.asarray(evaluation.returns, float)
+    summary = {"episodes": int(returns.size), "mean": float(returns.mean()), "std": float(returns.std()),
+               "min": float(returns.min()), "max": float(returns.max())}
+    if evaluation.successes is not None:
+        summary["success_rate"] = float(np.mean(evaluation.successes))
+    return summary

@@ -2,6 +2,13 @@
 
     policy = tinyrl.load_policy("results/td3-BipedalWalker-v3")    # a run folder or a policy .npz
     action = policy(obs)                                          # (obs_dim,) -> (act_dim,), env units
+
+A policy file (``policy.npz``) records everything the greedy action needs, and nothing of training:
+    actor/...        the actor's weights (and batch-norm statistics)
+    normalizer/...   the input normaliser's statistics, if the run normalised its inputs
+    __meta__         format, algorithm, environment, the actor's sizes and normalisation, its ``head``
+                     (how its output becomes an action, see ``greedy_action``), the observation layout
+                     (a goal environment's dict parts) and the action bounds.
 """
 
 from __future__ import annotations
@@ -14,32 +21,69 @@ from .checkpoint import load_npz, save_npz
 from .envs import ActionScaler
 from .errors import TinyRLError
 from .nn import MLP
+from .normalizer import Normalizer
 
-FORMAT = "tinyrl-policy-1"
+FORMAT = "tinyrl-policy-2"
+READABLE = ("tinyrl-policy-1", FORMAT)    # format 1 (DDPG/TD3 before SAC and HER): a tanh head, flat obs
+
+HEADS = {
+    "tanh": "the actor ends in tanh and its output is the action μ(s) (DDPG, TD3)",
+    "squashed_gaussian": "the actor outputs [μ(s), log σ(s)]; the greedy action is tanh(μ(s)) (SAC)",
+}
 
 
-def save_policy(path, agent, env_id: str, action_low, action_high, extra: dict | None = None) -> None:
+def greedy_action(actor_out: np.ndarray, head: str, act_dim: int) -> np.ndarray:
+    """The greedy action in [−1, 1]^act_dim from the actor's output.   (..., out) -> (..., act_dim)"""
+    if head == "tanh":
+        return actor_out
+    if head == "squashed_gaussian":
+        return np.tanh(actor_out[..., :act_dim])     # the mode of u ~ N(μ, σ²), squashed: tanh(μ)
+    raise TinyRLError(f"unknown policy head '{head}': known heads are {sorted(HEADS)}")
+
+
+def save_policy(path, agent, env_id: str, action_low, action_high, layout: dict, extra: dict | None = None) -> None:
     actor = agent.nets["actor"]
+    arrays = {f"actor/{k}": v for k, v in actor.state_dict().items()}
+    normalizer = getattr(agent.buffer, "normalizer", None)
+    if normalizer is not None:
+        arrays.update({f"normalizer/{k}": v for k, v in normalizer.state_dict().items()})
     meta = {"format": FORMAT, "algo": agent.name, "env": env_id, "sizes": actor.sizes,
-            "norm": agent.cfg.actor_norm, "action_low": np.asarray(action_low).tolist(),
-            "action_high": np.asarray(action_high).tolist(), **(extra or {})}
-    save_npz(path, {f"actor/{k}": v for k, v in actor.state_dict().items()}, meta)
+            "norm": getattr(agent.cfg, "actor_norm", None), "head": agent.policy_head, "act_dim": agent.act_dim,
+            "layout": layout, "normalized": normalizer is not None,
+            "action_low": np.asarray(action_low).tolist(), "action_high": np.asarray(action_high).tolist(),
+            **(extra or {})}
+    save_npz(path, arrays, meta)
 
 
 class Policy:
-    """μ(s) rescaled to the environment's action bounds. Call it on one observation or a batch."""
+    """The greedy action rescaled to the environment's bounds. Call it on one observation or a batch;
+    for a goal environment, on its dict observation (or a dict of batches)."""
 
-    def __init__(self, actor: MLP, meta: dict) -> None:
-        self.actor, self.meta = actor.eval(), meta
+    def __init__(self, actor: MLP, meta: dict, normalizer: Normalizer | None = None) -> None:
+        self.actor, self.meta, self.normalizer = actor.eval(), meta, normalizer
         self.scaler = ActionScaler(meta["action_low"], meta["action_high"])
-        self.obs_dim = actor.sizes[0]
+        self.head, self.act_dim = meta.get("head", "tanh"), meta.get("act_dim", len(meta["action_low"]))
+        self.layout = meta.get("layout") or {"observation": actor.sizes[0]}
+        self.obs_dim = actor.sizes[0]        # the network's input: observation (+ desired goal)
+
+    def inputs(self, obs) -> np.ndarray:
+        """obs -> the network's input: concat(observation, desired_goal) for a goal dict, normalised
+        with the training run's statistics if it normalised."""
+        if "desired_goal" in self.layout:
+            if not isinstance(obs, dict) or "observation" not in obs or "desired_goal" not in obs:
+                raise TinyRLError(f"this policy was trained on a goal environment ({self.meta['env']}): pass "
+                                  "its dict observation with 'observation' and 'desired_goal'")
+            obs = np.concatenate([np.asarray(obs["observation"], np.float32),
+                                  np.asarray(obs["desired_goal"], np.float32)], axis=-1)
+        x = np.asarray(obs, np.float32)
+        if x.shape[-1] != self.obs_dim:
+            raise TinyRLError(f"the policy takes observations of size {self.obs_dim}, got shape {x.shape}")
+        return self.normalizer(x) if self.normalizer is not None else x
 
     def __call__(self, obs):
-        obs = np.asarray(obs, np.float32)
-        if obs.shape[-1] != self.obs_dim:
-            raise TinyRLError(f"the policy takes observations of size {self.obs_dim}, got shape {obs.shape}")
-        single = obs.ndim == 1
-        a = self.actor.forward(obs[None] if single else obs)
+        x = self.inputs(obs)
+        single = x.ndim == 1
+        a = greedy_action(self.actor.forward(x[None] if single else x), self.head, self.act_dim)
         a = self.scaler.to_env(a)
         return a[0] if single else a
 
@@ -54,9 +98,20 @@ def resolve_policy_path(path) -> Path:
 
 def load_policy(path) -> Policy:
     arrays, meta = load_npz(resolve_policy_path(path), what="policy file")
-    if meta.get("format") != FORMAT:
+    if meta.get("format") not in READABLE:
         raise TinyRLError(f"{path} is not a tinyrl policy file (format {meta.get('format')!r}); "
                           "pass a run folder or its policy.npz")
-    actor = MLP(meta["sizes"], output_activation="tanh", norm=meta["norm"])
-    actor.load_state_dict({k[len("actor/"):]: v for k, v in arrays.items() if k.startswith("actor/")})
-    return Policy(actor, meta)
+    head = meta.get("head", "tanh")
+    if head not in HEADS:
+        raise TinyRLError(f"{path}: unknown policy head '{head}'; this tinyrl knows {sorted(HEADS)}")
+    actor = MLP(meta["sizes"], output_activation="tanh" if head == "tanh" else None, norm=meta["norm"])
+    try:
+        actor.load_state_dict({k[len("actor/"):]: v for k, v in arrays.items() if k.startswith("actor/")})
+        normalizer = None
+        if meta.get("normalized"):
+            normalizer = Normalizer(meta["sizes"][0])
+            normalizer.load_state_dict({k[len("normalizer/"):]: v for k, v in arrays.items()
+                                        if k.startswith("normalizer/")})
+    except (KeyError, ValueError) as e:
+        raise TinyRLError(f"the policy file {path} does not match its own description ({e})") from None
+    return Policy(actor, meta, normalizer)

@@ -33,7 +33,32 @@ PRESETS = {
                       critic_action_layer=0, init="pytorch"),
         "run": dict(steps=20_000, eval_every=2_000, eval_episodes=10),
     },
+    # SAC follows RL Baselines3 Zoo's tuned SAC for the walker (lr 7.3e-4, γ = 0.98, τ = 0.02, a 300k
+    # buffer, 10k random steps; one gradient step per env step) with the same 256-256 networks as TD3.
+    ("sac", "BipedalWalker-v3"): {
+        "agent": dict(hidden=(256, 256), actor_lr=7.3e-4, critic_lr=7.3e-4, alpha_lr=7.3e-4, gamma=0.98,
+                      tau=0.02, batch_size=256, buffer_size=300_000, start_steps=10_000),
+        "run": dict(steps=500_000, eval_every=20_000, eval_episodes=10),
+    },
+    ("sac", "Pendulum-v1"): {
+        "agent": dict(hidden=(256, 256), actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3, gamma=0.98,
+                      batch_size=256, start_steps=1_000),
+        "run": dict(steps=20_000, eval_every=2_000, eval_episodes=10),
+    },
 }
+
+# Goal tasks (HER on by default, inputs normalised): γ = 0.95 and lr 1e-3 as RL Baselines3 Zoo's HER
+# settings for Fetch; 1,000 random steps (20 episodes); one gradient step per env step. Deterministic
+# agents explore with σ = 0.2, the HER paper's action noise. Evaluation: 20 greedy episodes every 1,000 steps.
+_REACH = dict(hidden=(256, 256), actor_lr=1e-3, critic_lr=1e-3, gamma=0.95, batch_size=256, start_steps=1_000)
+_REACH_RUN = dict(steps=10_000, eval_every=1_000, eval_episodes=20, log_every=500)
+PRESETS.update({
+    ("ddpg", "FetchReach-v4"): {"agent": dict(_REACH, noise="gaussian", noise_sigma=0.2, critic_action_layer=0,
+                                              init="pytorch", critic_weight_decay=0.0, tau=0.005),
+                                "run": dict(_REACH_RUN)},
+    ("td3", "FetchReach-v4"): {"agent": dict(_REACH, noise_sigma=0.2), "run": dict(_REACH_RUN)},
+    ("sac", "FetchReach-v4"): {"agent": dict(_REACH, alpha_lr=1e-3), "run": dict(_REACH_RUN)},
+})
 
 
 def preset(algo: str, env_id: str) -> dict:

@@ -5,7 +5,8 @@ this file is the plumbing around it, written once.
 
 A run folder holds:
     config.json      the run and agent settings used (and the machine)
-    progress.csv     one row every ``log_every`` env steps (see GLOSSARY)
+    progress.csv     one row every ``log_every`` env steps: the run's columns (GLOSSARY), then whatever
+                     the agent reports (its METRICS), then the evaluation
     episodes.csv     one row per finished training episode: step, return, length
     checkpoint.npz   everything needed to resume (networks, targets, Adam state, replay buffer, noise,
                      random-generator states, counters); rewritten atomically every checkpoint_every steps
@@ -27,10 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from .agents import AGENTS
+from .buffers import ReplayBuffer
 from .checkpoint import load_npz, save_npz
-from .envs import ActionScaler, EnvRunner, make_env
+from .envs import ActionScaler, EnvRunner, input_dim, is_goal_env, make_env, obs_layout
 from .errors import DivergedError, TinyRLError
 from .evaluate import evaluate
+from .her import HERBuffer
+from .normalizer import Normalizer
 from .policy import load_policy, save_policy
 from .presets import preset
 
@@ -40,13 +44,23 @@ GLOSSARY = {
     "wall_s": "seconds of training, summed over resumed sessions",
     "steps_per_s": "environment steps per second since the previous row (including gradient steps)",
     "train_return": "mean return of the last 10 training episodes (with exploration noise, unshaped)",
-    "critic_loss": "mean TD error² (y − Q)² since the previous row; it grows as Q grows, watch for blow-ups",
-    "actor_loss": "mean −Q(s, μ(s)) since the previous row; it falls as the policy finds better actions",
-    "q": "mean Q(s, a) on sampled batches; it should track the discounted return, not run away",
+    "train_success": "goal tasks: fraction of the last 10 training episodes whose last state met the goal",
     "eval_mean": "mean greedy (no-noise) return over eval_episodes separately seeded episodes",
     "eval_std": "standard deviation of those returns",
+    "eval_success": "goal tasks: fraction of those episodes whose last step had info['is_success']",
 }
-COLUMNS = list(GLOSSARY)
+RUN_COLUMNS = ["step", "episodes", "wall_s", "steps_per_s", "train_return"]
+EVAL_COLUMNS = ["eval_mean", "eval_std"]
+GOAL_COLUMNS = ("train_success", "eval_success")
+
+
+def progress_columns(agent, goal_env: bool) -> list[str]:
+    """progress.csv's header: the run's columns, the agent's own metrics, the evaluation."""
+    columns = RUN_COLUMNS + list(agent.METRICS) + EVAL_COLUMNS
+    if goal_env:
+        columns.insert(len(RUN_COLUMNS), "train_success")
+        columns.append("eval_success")
+    return columns
 
 
 @dataclass
@@ -54,7 +68,7 @@ class RunConfig:
     """Settings of a run that are not the agent's hyperparameters."""
 
     algo: str = "td3"
-    """Agent name: "ddpg" or "td3"."""
+    """Agent name: "ddpg", "td3" or "sac"."""
     env: str = "Pendulum-v1"
     """Gymnasium environment id."""
     seed: int = 0
@@ -84,8 +98,35 @@ def build(run: RunConfig, agent_settings: dict):
     except (TypeError, ValueError) as e:
         raise TinyRLError(str(e)) from None
     env = make_env(run.env)
-    agent = agent_cls(env.observation_space.shape[0], env.action_space.shape[0], cfg, seed=run.seed)
+    layout = obs_layout(env)
+    obs_dim, act_dim = input_dim(layout), env.action_space.shape[0]
+    agent = agent_cls(obs_dim, act_dim, cfg, seed=run.seed, buffer=make_buffer(cfg, env, run.seed))
     return env, agent
+
+
+def make_buffer(cfg, env, seed: int):
+    """The buffer a run learns from: for a goal environment HER's episode buffer (unless cfg.her is
+    "none"), else a uniform ReplayBuffer; with the input normaliser when cfg.normalize_obs (None: on for
+    goal environments). A buffer made here draws from its own generator, seeded from the run's seed; the
+agent's checkpoint saves that generator's state with its own."""
+    layout, goal_env = obs_layout(env), is_goal_env(env)
+    normalize = goal_env if cfg.normalize_obs is None else cfg.normalize_obs
+    obs_dim, act_dim = input_dim(layout), env.action_space.shape[0]
+    normalizer = Normalizer(obs_dim) if normalize else None
+    rng = np.random.default_rng([seed, 1])
+    if goal_env and cfg.her != "none":
+        steps = env.spec.max_episode_steps if env.spec is not None else None
+        if not steps:
+            raise TinyRLError(f"{env.spec.id if env.spec else env}: HER needs a time limit (max_episode_steps)")
+        try:
+            return HERBuffer(layout["observation"], layout["desired_goal"], act_dim, cfg.buffer_size, steps,
+                             env.unwrapped.compute_reward, strategy=cfg.her, k=cfg.her_k, rng=rng,
+                             normalizer=normalizer)
+        except ValueError as e:
+            raise TinyRLError(f"HER buffer: {e}") from None
+    if normalizer is not None:
+        return ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, rng=rng, normalizer=normalizer)
+    return None                    # the agent builds its own uniform ReplayBuffer, drawing from its generator
 
 
 def new_run(algo: str, env_id: str, out: Path, seed: int = 0, use_preset: bool = True,
@@ -154,7 +195,7 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
     env, agent = build(run, agent_settings)
     eval_env = make_env(run.env)
     ckpt_path = run_dir / "checkpoint.npz"
-    state = {"step": 0, "episodes": 0, "wall_s": 0.0, "best_eval": -np.inf, "recent": []}
+    state = {"step": 0, "episodes": 0, "wall_s": 0.0, "best_eval": -np.inf, "recent": [], "recent_success": []}
     if ckpt_path.exists():
         arrays, state = load_npz(ckpt_path, what="checkpoint")
         try:
@@ -168,25 +209,38 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
     else:
         runner = EnvRunner(env, seed=run.seed, reward_min=run.reward_min)
     runner.episodes = state["episodes"]
-    progress_log = _CsvLog(run_dir / "progress.csv", COLUMNS)
-    episode_log = _CsvLog(run_dir / "episodes.csv", ["step", "return", "length"])
+    goal_env = is_goal_env(env)
+    layout = obs_layout(env)
+    progress_log = _CsvLog(run_dir / "progress.csv", progress_columns(agent, goal_env))
+    episode_log = _CsvLog(run_dir / "episodes.csv", ["step", "return", "length"] + (["success"] if goal_env else []))
     recent = list(state["recent"])                      # returns of the last 10 training episodes
+    recent_success = list(state.get("recent_success", []))   # and, for goal tasks, their successes
     step, wall0, t0 = state["step"], state["wall_s"], time.perf_counter()
     sums, last_row_step, last_row_time = {}, step, t0
     bar = _progress_bar(run, step, progress)
     policy_meta = {"run": str(run_dir)}
 
+    def check_weights():
+        for name, net in agent.nets.items():
+            for k, v in net.params.items():
+                if not np.all(np.isfinite(v)):
+                    raise DivergedError(f"the {name} network's '{k}' holds NaN/inf at env step {step}; "
+                                        "nothing was written at this step")
+
     def save_checkpoint():
-        state.update(step=step, episodes=runner.episodes, wall_s=wall0 + time.perf_counter() - t0, recent=recent)
+        check_weights()                 # never write a non-finite state: the last good checkpoint stays
+        state.update(step=step, episodes=runner.episodes, wall_s=wall0 + time.perf_counter() - t0, recent=recent,
+                     recent_success=recent_success)
         save_npz(ckpt_path, agent.state_dict(), state)
 
     def save_policies(eval_mean=None):
-        save_policy(run_dir / "policy.npz", agent, run.env, env.action_space.low, env.action_space.high,
+        check_weights()
+        save_policy(run_dir / "policy.npz", agent, run.env, env.action_space.low, env.action_space.high, layout,
                     {**policy_meta, "step": step, "eval_mean": eval_mean})
         if eval_mean is not None and eval_mean > state["best_eval"]:
             state["best_eval"] = eval_mean
             save_policy(run_dir / "best_policy.npz", agent, run.env, env.action_space.low,
-                        env.action_space.high, {**policy_meta, "step": step, "eval_mean": eval_mean})
+                        env.action_space.high, layout, {**policy_meta, "step": step, "eval_mean": eval_mean})
 
     stopped = False
     with _StopFlag() as flag:
@@ -194,13 +248,17 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
             while step < run.steps and not flag.stop:
                 metrics = agent.train_step(runner)
                 step += 1
+                _check_finite(metrics, step)
                 for k, v in metrics.items():
                     s = sums.setdefault(k, [0.0, 0])
                     s[0] += v
                     s[1] += 1
-                for ret, length in runner.finished:
-                    episode_log.write({"step": step, "return": round(ret, 3), "length": length})
+                for ret, length, success in runner.finished:
+                    episode_log.write({"step": step, "return": round(ret, 3), "length": length,
+                                       **({"success": success} if goal_env else {})})
                     recent = (recent + [ret])[-10:]
+                    if success is not None:
+                        recent_success = (recent_success + [success])[-10:]
                 runner.finished.clear()
                 do_eval = step % run.eval_every == 0 or step == run.steps
                 if step % run.log_every == 0 or do_eval:
@@ -208,12 +266,17 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
                     row = {"step": step, "episodes": runner.episodes, "wall_s": round(wall0 + now - t0, 1),
                            "steps_per_s": round((step - last_row_step) / max(now - last_row_time, 1e-9), 1),
                            "train_return": round(float(np.mean(recent)), 2) if recent else ""}
-                    for k in ("critic_loss", "actor_loss", "q"):
+                    if goal_env:
+                        row["train_success"] = round(float(np.mean(recent_success)), 2) if recent_success else ""
+                    for k in agent.METRICS:
                         row[k] = round(sums[k][0] / sums[k][1], 5) if k in sums else ""
                     sums, last_row_step, last_row_time = {}, step, now
                     if do_eval:
-                        returns = evaluate(agent_policy(agent, env), eval_env, run.eval_episodes, run.eval_seed)
+                        result = evaluate(agent_policy(agent, env), eval_env, run.eval_episodes, run.eval_seed)
+                        returns = result.returns
                         row.update(eval_mean=round(float(returns.mean()), 2), eval_std=round(float(returns.std()), 2))
+                        if result.successes is not None:
+                            row["eval_success"] = round(float(result.successes.mean()), 3)
                         save_policies(float(returns.mean()))
                     progress_log.write(row)
                     bar.set_postfix_str(_postfix(row, state["best_eval"]), refresh=False)
@@ -235,6 +298,14 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
             eval_env.close()
     return {"run": str(run_dir), "step": step, "stopped": stopped, "best_eval": state["best_eval"],
             "wall_s": round(wall0 + time.perf_counter() - t0, 1)}
+
+
+def _check_finite(metrics: dict, step: int) -> None:
+    """A loss or estimate that turned NaN/inf means training diverged: stop before anything is saved."""
+    bad = {k: v for k, v in metrics.items() if not np.isfinite(v)}
+    if bad:
+        raise DivergedError(f"{', '.join(f'{k} became {v}' for k, v in bad.items())} at env step {step} "
+                            f"(the agent's other metrics: {metrics})")
 
 
 def agent_policy(agent, env):
@@ -292,13 +363,15 @@ def _truncate_csv(path: Path, step: int) -> None:
 
 
 def eval_policy_path(path, env_id: str | None, episodes: int, seed: int):
-    """Load a policy (run folder or .npz) and evaluate it: -> (returns, env_id)."""
+    """Load a policy (run folder or .npz) and evaluate it: -> (Evaluation, env_id)."""
     policy = load_policy(path)
     env_id = env_id or policy.meta["env"]
     env = make_env(env_id)
-    if env.observation_space.shape[0] != policy.obs_dim:
-        raise TinyRLError(f"the policy takes {policy.obs_dim} observations but {env_id} gives "
-                          f"{env.observation_space.shape[0]}: it was trained on {policy.meta['env']}")
+    layout = obs_layout(env)
+    if input_dim(layout) != policy.obs_dim or ("desired_goal" in layout) != ("desired_goal" in policy.layout):
+        env.close()
+        raise TinyRLError(f"the policy takes observations {policy.layout} but {env_id} gives {layout}: "
+                          f"it was trained on {policy.meta['env']}")
     try:
         return evaluate(policy, env, episodes, seed), env_id
     finally:

@@ -41,16 +41,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..buffers import ReplayBuffer
-from ..errors import DivergedError
 from ..losses import mse_loss, policy_loss
 from ..nn import MLP, clone, soft_update
 from ..optim import Adam
-from .base import Agent, AgentConfig, exploration_noise
+from .base import Agent, DeterministicConfig, exploration_noise
 
 
 @dataclass
-class DDPGConfig(AgentConfig):
-    """The DDPG paper's defaults (section 7); the fields are documented in ``AgentConfig``."""
+class DDPGConfig(DeterministicConfig):
+    """The DDPG paper's defaults (section 7); the fields are documented in ``AgentConfig`` and ``DeterministicConfig``."""
 
     hidden: tuple = (400, 300)
     actor_lr: float = 1e-4
@@ -68,7 +67,8 @@ class DDPGConfig(AgentConfig):
 class DDPG(Agent):
     name = "ddpg"
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, seed: int = 0, dtype=np.float32) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, seed: int = 0, dtype=np.float32,
+                 buffer=None) -> None:
         self.cfg, self.obs_dim, self.act_dim = cfg, obs_dim, act_dim
         self.rng = np.random.default_rng(seed)
         sizes_pi, sizes_q = [obs_dim, *cfg.hidden, act_dim], [obs_dim, *cfg.hidden, 1]
@@ -80,8 +80,8 @@ class DDPG(Agent):
         # [2] target networks θ^Q′ ← θ^Q, θ^μ′ ← θ^μ
         self.critic_target = clone(self.critic)
         self.actor_target = clone(self.actor).eval()
-        # [3] replay buffer R
-        self.buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, rng=self.rng)
+        # [3] replay buffer R: uniform, unless the trainer plugs in another (HER's episode buffer)
+        self.buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, rng=self.rng) if buffer is None else buffer
         self.critic_opt = Adam(self.critic, lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay)
         self.actor_opt = Adam(self.actor, lr=cfg.actor_lr)
         self.noise = exploration_noise(cfg, act_dim, self.rng)
@@ -104,9 +104,9 @@ class DDPG(Agent):
             action = np.clip(self.act_greedy(obs) + self.noise.sample(t), -1.0, 1.0)
         # [8] execute a_t, observe r_t and s_{t+1}. CRUCIAL: d is "terminated" only; a time-limit
         #     truncation stores d = 0, so the target still bootstraps from s_{t+1} there (see the box)
-        reward, next_obs, terminated = env.step(action)
+        step = env.step(action)
         # [9] store (s_t, a_t, r_t, s_{t+1}, d_t) in R
-        self.buffer.add(obs, action, reward, next_obs, terminated)
+        self.buffer.add(obs, action, step.reward, step.next_obs, step.terminated, step.truncated)
         self.counters["env_steps"] = t + 1
         if t + 1 < max(cfg.start_steps, cfg.batch_size):   # no gradient steps during the random warm-up
             return {}
@@ -131,9 +131,6 @@ class DDPG(Agent):
         self.critic_opt.step()
         self.counters["critic_updates"] += 1
         metrics = {"critic_loss": critic_loss, "q": float(q.mean())}
-        if not np.isfinite(metrics["critic_loss"]):
-            raise DivergedError(f"DDPG critic loss became {metrics['critic_loss']} at gradient step "
-                                f"{self.counters['critic_updates']} (Q mean {metrics['q']})")
 
         # [13] ∇_θμ J ≈ N⁻¹ Σ_i ∇_a Q(s, a|θ^Q)|_{a=μ(s_i)} ∇_θμ μ(s|θ^μ): the chain rule, written out
         action_pi = self.actor.forward(b.obs)                                 # a = μ(s): (N, act_dim)

@@ -45,18 +45,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..buffers import ReplayBuffer
-from ..errors import DivergedError
 from ..losses import mse_loss, policy_loss
 from ..nn import MLP, clone, soft_update
 from ..noise import GaussianNoise
 from ..optim import Adam
-from .base import Agent, AgentConfig, exploration_noise
+from .base import Agent, DeterministicConfig, exploration_noise
 
 
 @dataclass
-class TD3Config(AgentConfig):
+class TD3Config(DeterministicConfig):
     """The TD3 paper's defaults (its code: 256-256, lr 3e-4, batch 256); the fields shared with DDPG are
-    documented in ``AgentConfig``."""
+    documented in ``AgentConfig`` and ``DeterministicConfig``."""
 
     hidden: tuple = (256, 256)
     actor_lr: float = 3e-4
@@ -76,7 +75,8 @@ class TD3Config(AgentConfig):
 class TD3(Agent):
     name = "td3"
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: TD3Config, seed: int = 0, dtype=np.float32) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: TD3Config, seed: int = 0, dtype=np.float32,
+                 buffer=None) -> None:
         self.cfg, self.obs_dim, self.act_dim = cfg, obs_dim, act_dim
         self.rng = np.random.default_rng(seed)
         sizes_pi, sizes_q = [obs_dim, *cfg.hidden, act_dim], [obs_dim, *cfg.hidden, 1]
@@ -89,8 +89,8 @@ class TD3(Agent):
         # [2] target networks θ′1 ← θ1, θ′2 ← θ2, φ′ ← φ
         self.critic1_target, self.critic2_target = clone(self.critic1), clone(self.critic2)
         self.actor_target = clone(self.actor).eval()
-        # [3] replay buffer B
-        self.buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, rng=self.rng)
+        # [3] replay buffer B: uniform, unless the trainer plugs in another (HER's episode buffer)
+        self.buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, rng=self.rng) if buffer is None else buffer
         self.critic1_opt = Adam(self.critic1, lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay)
         self.critic2_opt = Adam(self.critic2, lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay)
         self.actor_opt = Adam(self.actor, lr=cfg.actor_lr)
@@ -117,9 +117,9 @@ class TD3(Agent):
             action = np.clip(self.act_greedy(obs) + self.noise.sample(t), -1.0, 1.0)
         # [6] execute a, observe r and s′. CRUCIAL: d is "terminated" only; a time-limit truncation
         #     stores d = 0, so the target still bootstraps from s′ there (see the box)
-        reward, next_obs, terminated = env.step(action)
+        step = env.step(action)
         # [7] store (s, a, r, s′, d) in B
-        self.buffer.add(obs, action, reward, next_obs, terminated)
+        self.buffer.add(obs, action, step.reward, step.next_obs, step.terminated, step.truncated)
         self.counters["env_steps"] = t + 1
         if t + 1 < max(cfg.start_steps, cfg.batch_size):   # no gradient steps during the random warm-up
             return {}
@@ -153,9 +153,6 @@ class TD3(Agent):
         self.critic2_opt.step()
         self.counters["critic_updates"] += 1
         metrics = {"critic_loss": 0.5 * (critic1_loss + critic2_loss), "q": float(q1.mean())}
-        if not np.isfinite(metrics["critic_loss"]):
-            raise DivergedError(f"TD3 critic loss became {metrics['critic_loss']} at gradient step "
-                                f"{self.counters['critic_updates']} (Q mean {metrics['q']})")
 
         # [12] if t mod d: the delayed policy update
         if self.counters["critic_updates"] % cfg.policy_delay == 0:
