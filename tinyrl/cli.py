@@ -44,7 +44,7 @@ def cmd_train(args) -> int:
             raise TinyRLError("tinyrl train needs ALGO and --env (e.g. tinyrl train td3 --env Pendulum-v1), "
                               "or --resume RUN")
         run_overrides = _key_values(args.run_set, "--run-set")
-        for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every", "reward_min"):
+        for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every", "reward_min", "init_from"):
             if getattr(args, name) is not None:
                 run_overrides[name] = getattr(args, name)
         agent_overrides = _key_values(args.set, "--set")
@@ -91,6 +91,16 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_analyze(args) -> int:
+    from .analyze import analyze
+
+    summary = analyze(args.run, out=args.out, episodes=args.episodes, seed=args.seed, horizon=args.horizon)
+    print(f"{summary['env']}: success {summary['success_rate']:.2f} over {summary['episodes']} episodes, "
+          f"median final distance {summary['final_distance_m']['median']:.3f} m, mean Q − G "
+          f"{summary['q_vs_return']['mean_gap']:+.2f}; figures in {args.out or Path(args.run) / 'analysis'}")
+    return 0
+
+
 def cmd_gradcheck(args) -> int:
     from .gradcheck import demo
 
@@ -116,6 +126,8 @@ def main(argv=None) -> int:
     t.add_argument("--checkpoint-every", type=int)
     t.add_argument("--her", choices=["future", "final", "episode", "none"],
                    help="goal environments: HER relabelling strategy (default future; none switches HER off)")
+    t.add_argument("--init-from", metavar="RUN", help="start from this run's trained networks (transfer, "
+                   "e.g. a FetchReach run for FetchPush; shared inputs mapped by name)")
     t.add_argument("--reward-min", type=float, help="training-only reward floor (shaping; off by default)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)
@@ -135,6 +147,14 @@ def main(argv=None) -> int:
     pl.add_argument("--metric", default="eval_mean", help="a progress.csv column (default eval_mean)")
     pl.add_argument("--title")
     pl.set_defaults(func=cmd_plot)
+
+    an = sub.add_parser("analyze", help="goal tasks: final-distance histogram, Q/policy slices, Q vs true return")
+    an.add_argument("run", help="a run folder (its checkpoint holds the critics)")
+    an.add_argument("--out", help="folder for the figures and analysis.json (default RUN/analysis)")
+    an.add_argument("--episodes", type=int, default=100)
+    an.add_argument("--seed", type=int, default=100, help="episode i is reset with seed + i")
+    an.add_argument("--horizon", type=int, default=200, help="rollout steps for the true discounted return")
+    an.set_defaults(func=cmd_analyze)
 
     g = sub.add_parser("gradcheck", help="check every layer's backward against finite differences")
     g.set_defaults(func=cmd_gradcheck)

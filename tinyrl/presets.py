@@ -51,13 +51,24 @@ PRESETS = {
 # settings for Fetch; 1,000 random steps (20 episodes); one gradient step per env step. Deterministic
 # agents explore with σ = 0.2, the HER paper's action noise. Evaluation: 20 greedy episodes every 1,000 steps.
 _REACH = dict(hidden=(256, 256), actor_lr=1e-3, critic_lr=1e-3, gamma=0.95, batch_size=256, start_steps=1_000)
-_REACH_RUN = dict(steps=10_000, eval_every=1_000, eval_episodes=20, log_every=500)
+_REACH_RUN = dict(steps=5_000, eval_every=1_000, eval_episodes=20, log_every=500)
 PRESETS.update({
     ("ddpg", "FetchReach-v4"): {"agent": dict(_REACH, noise="gaussian", noise_sigma=0.2, critic_action_layer=0,
                                               init="pytorch", critic_weight_decay=0.0, tau=0.005),
                                 "run": dict(_REACH_RUN)},
     ("td3", "FetchReach-v4"): {"agent": dict(_REACH, noise_sigma=0.2), "run": dict(_REACH_RUN)},
     ("sac", "FetchReach-v4"): {"agent": dict(_REACH, alpha_lr=1e-3), "run": dict(_REACH_RUN)},
+})
+# Push needs the arm to find the block first: three hidden layers (as HER's code), τ = 0.05 (as RL Zoo's
+# TQC+HER for Push), 500k steps. Evaluation: 20 episodes every 10,000 steps.
+_PUSH = dict(hidden=(256, 256, 256), actor_lr=1e-3, critic_lr=1e-3, gamma=0.95, tau=0.05, batch_size=256,
+             start_steps=1_000)
+_PUSH_RUN = dict(steps=500_000, eval_every=10_000, eval_episodes=20, log_every=2_000, checkpoint_every=20_000)
+PRESETS.update({
+    ("ddpg", "FetchPush-v4"): {"agent": dict(_PUSH, noise="gaussian", noise_sigma=0.2, critic_action_layer=0,
+                                             init="pytorch", critic_weight_decay=0.0), "run": dict(_PUSH_RUN)},
+    ("td3", "FetchPush-v4"): {"agent": dict(_PUSH, noise_sigma=0.2), "run": dict(_PUSH_RUN)},
+    ("sac", "FetchPush-v4"): {"agent": dict(_PUSH, alpha_lr=1e-3), "run": dict(_PUSH_RUN)},
 })
 
 

@@ -87,6 +87,12 @@ class RunConfig:
     """Env steps between checkpoints."""
     reward_min: float | None = None
     """Training-only reward shaping: rewards below it are raised to it. None (default): no shaping."""
+    keep_snapshots: bool = True
+    """Keep the policy of every evaluation as snapshots/policy-STEP.npz, so any point of a learning curve
+    can be re-evaluated later on fresh episodes (a walker policy is about 300 kB)."""
+    init_from: str | None = None
+    """A finished run folder whose networks start this run (transfer, e.g. FetchReach -> FetchPush):
+    see tinyrl.transfer. The hidden layers must match; inputs the tasks share are mapped by name."""
 
 
 def build(run: RunConfig, agent_settings: dict):
@@ -140,6 +146,9 @@ def new_run(algo: str, env_id: str, out: Path, seed: int = 0, use_preset: bool =
     run = RunConfig(**run_values)
     agent_settings = {**p["agent"], **(agent_overrides or {})}
     env, agent = build(run, agent_settings)          # validates everything before a folder is made
+    if run.init_from:
+        from .transfer import init_from_run
+        init_from_run(agent, env, run.init_from)     # a source that does not fit fails here, not later
     env.close()
     out = Path(out)
     if (out / "config.json").exists():
@@ -152,6 +161,19 @@ def new_run(algo: str, env_id: str, out: Path, seed: int = 0, use_preset: bool =
     return out
 
 
+def load_agent(run_dir):
+    """The agent of a run folder, restored from its checkpoint: -> (agent, env, run config)."""
+    run_dir = Path(run_dir)
+    run, agent_settings = _read_config(run_dir)
+    env, agent = build(run, agent_settings)
+    arrays, _ = load_npz(run_dir / "checkpoint.npz", what="checkpoint")
+    try:
+        agent.load_state_dict(arrays)
+    except (KeyError, ValueError) as e:
+        raise TinyRLError(f"the checkpoint of {run_dir} does not match its config ({e})") from None
+    return agent, env, run
+
+
 def _read_config(run_dir: Path):
     path = run_dir / "config.json"
     if not path.is_file():
@@ -161,6 +183,30 @@ def _read_config(run_dir: Path):
         return RunConfig(**config["run"]), config["agent"]
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise TinyRLError(f"{path} is not a valid run config ({e})") from None
+
+
+class _RunLock:
+    """One training process per run folder: a second one (another sweep, a stray --resume) would
+    interleave its rows and checkpoints with the first's. An flock on RUN/.lock, released on exit (and
+    by the OS when a process dies, so a killed run never leaves a stale lock)."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = run_dir / ".lock"
+
+    def __enter__(self):
+        import fcntl
+
+        self.file = open(self.path, "a+")
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.file.close()
+            raise TinyRLError(f"another tinyrl process is training in {self.path.parent}; wait for it to "
+                              "finish (or stop it) before running this one") from None
+        return self
+
+    def __exit__(self, *exc):
+        self.file.close()
 
 
 class _StopFlag:
@@ -192,6 +238,11 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
     run, agent_settings = _read_config(run_dir)
     if steps is not None:
         run.steps = steps
+    with _RunLock(run_dir):
+        return _train(run_dir, run, agent_settings, progress)
+
+
+def _train(run_dir: Path, run: RunConfig, agent_settings: dict, progress: bool) -> dict:
     env, agent = build(run, agent_settings)
     eval_env = make_env(run.env)
     ckpt_path = run_dir / "checkpoint.npz"
@@ -207,6 +258,9 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
         _truncate_csv(run_dir / "progress.csv", state["step"])
         _truncate_csv(run_dir / "episodes.csv", state["step"])
     else:
+        if run.init_from:
+            from .transfer import init_from_run
+            init_from_run(agent, env, run.init_from)
         runner = EnvRunner(env, seed=run.seed, reward_min=run.reward_min)
     runner.episodes = state["episodes"]
     goal_env = is_goal_env(env)
@@ -237,6 +291,10 @@ def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
         check_weights()
         save_policy(run_dir / "policy.npz", agent, run.env, env.action_space.low, env.action_space.high, layout,
                     {**policy_meta, "step": step, "eval_mean": eval_mean})
+        if eval_mean is not None and run.keep_snapshots:
+            (run_dir / "snapshots").mkdir(exist_ok=True)
+            save_policy(run_dir / "snapshots" / f"policy-{step:08d}.npz", agent, run.env, env.action_space.low,
+                        env.action_space.high, layout, {**policy_meta, "step": step, "eval_mean": eval_mean})
         if eval_mean is not None and eval_mean > state["best_eval"]:
             state["best_eval"] = eval_mean
             save_policy(run_dir / "best_policy.npz", agent, run.env, env.action_space.low,
