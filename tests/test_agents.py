@@ -144,7 +144,7 @@ def test_critic_loss_gradient(algo, action_layer):
         probe = clone(critic)
         probe.load_state_dict(params_before)
         assert_off_kinks(probe, b.obs, b.action)
-        loss = lambda: float(np.mean((probe.forward(b.obs, b.action) - y) ** 2))
+        loss = lambda probe=probe: float(np.mean((probe.forward(b.obs, b.action) - y) ** 2))   # bound now
         for k in probe.params:
             err = rel_error(grads[k], numerical_grad(loss, probe.params[k]))
             assert err < 1e-6, f"{algo} {name} '{k}': relative error {err:.2e}"
@@ -154,7 +154,7 @@ def test_critic_loss_gradient(algo, action_layer):
 @pytest.mark.parametrize("norm", [None, "batch"])
 def test_actor_loss_gradient_through_the_critic(algo, norm):
     """The actor's Adam applies ∇_φ −N⁻¹ Σ Q(s, π_φ(s)): ∂Q/∂a from the critic's backward, pushed
-    through the actor's (with seed 001's batch-norm actor too)."""
+    through the actor's (with a batch-norm actor too, as the DDPG paper's)."""
     agent = make_agent(algo, actor_norm=norm, **({"policy_delay": 1} if algo == "td3" else {}))
     b = fixed_batch(1)
     prepare(agent, b)

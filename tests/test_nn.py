@@ -81,7 +81,7 @@ def test_batchnorm_refuses_single_row_in_train_mode():
     ([7, 11, 2], "relu", None, None),
     ([7, 11, 13, 3], "relu", "tanh", None),            # an actor
     ([5, 9, 8, 7, 4], "tanh", None, None),             # deeper, tanh hidden
-    ([7, 11, 13, 3], "relu", "tanh", "batch"),         # seed 001's batch-norm actor
+    ([7, 11, 13, 3], "relu", "tanh", "batch"),         # a batch-norm actor, as in the DDPG paper
     ([7, 11, 13, 1], "relu", None, "layer"),
 ])
 def test_mlp(rng, sizes, activation, out_act, norm):
@@ -162,9 +162,12 @@ def test_param_grads_false_leaves_grads_untouched(rng):
 def test_input_grad_false_returns_none_and_same_param_grads(rng):
     m = MLP([4, 6, 1], join_at=1, join_dim=2, rng=rng, dtype=F64)
     x, a, g = rng.standard_normal((3, 4)), rng.standard_normal((3, 2)), rng.standard_normal((3, 1))
-    m.zero_grad(); m.forward(x, a); m.backward(g)
+    m.zero_grad()
+    m.forward(x, a)
+    m.backward(g)
     full = {k: v.copy() for k, v in m.grads.items()}
-    m.zero_grad(); m.forward(x, a)
+    m.zero_grad()
+    m.forward(x, a)
     assert m.backward(g, input_grad=False) is None
     for k in full:
         np.testing.assert_array_equal(m.grads[k], full[k])
@@ -180,10 +183,10 @@ def test_float32_by_default_and_float64_on_request(rng):
 def test_init_rules(rng):
     m = MLP([100, 400, 300, 4], init="ddpg", rng=rng)
     first = m.layers[0].params["W"]
-    last = [l for l in m.layers if isinstance(l, Linear)][-1].params["W"]
+    last = [layer for layer in m.layers if isinstance(layer, Linear)][-1].params["W"]
     assert np.abs(first).max() <= 1 / np.sqrt(100) and np.abs(first).max() > 0.9 / np.sqrt(100)
     assert np.abs(last).max() <= 3e-3 and np.abs(last).max() > 2.5e-3
-    pt = [l for l in MLP([100, 400, 300, 4], init="pytorch", rng=rng).layers if isinstance(l, Linear)][-1]
+    pt = [layer for layer in MLP([100, 400, 300, 4], init="pytorch", rng=rng).layers if isinstance(layer, Linear)][-1]
     assert np.abs(pt.params["W"]).max() > 0.9 / np.sqrt(300)
     with pytest.raises(ValueError, match="unknown init"):
         MLP([3, 2], init="xavier")

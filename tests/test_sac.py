@@ -16,7 +16,7 @@ from tinyrl.envs import EnvRunner
 from tinyrl.gradcheck import numerical_grad, rel_error
 from tinyrl.nn import clone
 
-from test_agents import ACT, N, OBS, ToyEnv, assert_off_kinks, fixed_batch, spy
+from test_agents import ACT, OBS, N, ToyEnv, assert_off_kinks, fixed_batch, spy
 
 F64 = np.float64
 
@@ -144,7 +144,8 @@ def soft_target(agent, b, eps_next, alpha):
     """y = r + γ (1 − d)(min_i Q′_i(s′, a′) − α log π(a′|s′)), a′ = tanh(μ(s′) + σ(s′) ε′)."""
     pi = SquashedGaussian(ACT)
     a_next, logp_next = pi.forward(agent.actor.forward(b.next_obs), eps_next)
-    q_next = np.minimum(agent.critic1_target.forward(b.next_obs, a_next), agent.critic2_target.forward(b.next_obs, a_next))
+    q_next = np.minimum(agent.critic1_target.forward(b.next_obs, a_next),
+                        agent.critic2_target.forward(b.next_obs, a_next))
     return b.reward + agent.cfg.gamma * (1 - b.terminated) * (q_next - alpha * logp_next)
 
 
@@ -155,7 +156,8 @@ def test_soft_target_and_each_critic_loss_gradient():
                                  "critic1_target": clone(agent.critic1_target),
                                  "critic2_target": clone(agent.critic2_target)})()
     seen = {}
-    for name, critic, opt in (("critic1", agent.critic1, agent.critic1_opt), ("critic2", agent.critic2, agent.critic2_opt)):
+    critics = (("critic1", agent.critic1, agent.critic1_opt), ("critic2", agent.critic2, agent.critic2_opt))
+    for name, critic, opt in critics:
         seen[name] = []
         spy(opt, "step", seen[name], lambda c=critic: ({k: g.copy() for k, g in c.grads.items()}, c.state_dict()))
     agent.update()
@@ -165,7 +167,7 @@ def test_soft_target_and_each_critic_loss_gradient():
         probe = clone(getattr(agent, name))
         probe.load_state_dict(params)
         assert_off_kinks(probe, b.obs, b.action)
-        loss = lambda: float(np.mean((probe.forward(b.obs, b.action) - y) ** 2))
+        loss = lambda probe=probe: float(np.mean((probe.forward(b.obs, b.action) - y) ** 2))   # bound now
         for k in probe.params:
             err = rel_error(grads[k], numerical_grad(loss, probe.params[k]))
             assert err < 1e-6, f"{name} '{k}': relative error {err:.2e}"
@@ -246,7 +248,8 @@ def test_target_entropy_pulls_alpha_the_right_way():
 def test_critics_are_untouched_by_the_actor_step():
     agent, b, _ = prepared(seed=2)
     after = {}
-    for name, critic, opt in (("critic1", agent.critic1, agent.critic1_opt), ("critic2", agent.critic2, agent.critic2_opt)):
+    critics = (("critic1", agent.critic1, agent.critic1_opt), ("critic2", agent.critic2, agent.critic2_opt))
+    for name, critic, opt in critics:
         real = opt.step
 
         def step(real=real, name=name, critic=critic):

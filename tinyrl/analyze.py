@@ -4,8 +4,9 @@
                             episodes, as a histogram, with the success threshold (0.05 m on Fetch).
 2. ``q_slices.png``         Q(s, π(s)) and the policy's action along one spatial axis through a fixed
                             state: the gripper's x, y or z is moved across ±0.15 m and everything else
-                            kept (velocities zero), as in the Fetch course slides' value and policy
-                            slices. For twin critics, Q = min(Q1, Q2), the value the agent trusts.
+                            kept (velocities zero): a cut through the value and the policy along the
+                            axis, where a good critic peaks at the goal and the action points towards it.
+                            For twin critics, Q = min(Q1, Q2), the value the agent trusts.
 3. ``q_vs_return.png``      the critic's estimate Q(s_t, π(s_t)) along one episode beside the true
                             discounted return of the greedy policy from s_t, G_t = Σ_k γᵏ r_{t+k}. G_t is
                             measured by saving the MuJoCo state at s_t, rolling the policy out for

@@ -19,8 +19,11 @@ Shapes use N for the batch. Arrays are float32 unless a module is built with ``d
 from __future__ import annotations
 
 import copy
+import os
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 DTYPE = np.float32
 
@@ -34,24 +37,25 @@ class Module:
         self.buffers: dict[str, np.ndarray] = {}
         self.training = True
 
-    def forward(self, x):  # pragma: no cover - interface
+    def forward(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def backward(self, grad_out, param_grads=True, input_grad=True):  # pragma: no cover
+    def backward(self, grad_out: np.ndarray, param_grads: bool = True,
+                 input_grad: bool = True):  # pragma: no cover - interface
         raise NotImplementedError
 
-    def __call__(self, *args):
+    def __call__(self, *args: np.ndarray) -> np.ndarray:
         return self.forward(*args)
 
     def zero_grad(self) -> None:
         for g in self.grads.values():
             g.fill(0.0)
 
-    def train(self, mode: bool = True) -> "Module":
+    def train(self, mode: bool = True) -> Module:
         self.training = mode
         return self
 
-    def eval(self) -> "Module":
+    def eval(self) -> Module:
         return self.train(False)
 
     @property
@@ -75,10 +79,10 @@ class Module:
                 raise ValueError(f"state '{k}' has shape {np.shape(v)}, the module expects {mine[k].shape}")
             mine[k][...] = v
 
-    def save(self, path) -> None:
+    def save(self, path: str | os.PathLike) -> None:
         np.savez(path, **self.state_dict())
 
-    def load(self, path) -> None:
+    def load(self, path: str | os.PathLike) -> None:
         with np.load(path, allow_pickle=False) as f:
             self.load_state_dict({k: f[k] for k in f.files})
 
@@ -100,7 +104,7 @@ class Linear(Module):
     """
 
     def __init__(self, in_features: int, out_features: int, init: str = "fan_in", scale: float = 3e-3,
-                 rng: np.random.Generator | None = None, dtype=DTYPE) -> None:
+                 rng: np.random.Generator | None = None, dtype: DTypeLike = DTYPE) -> None:
         super().__init__()
         rng = rng if rng is not None else np.random.default_rng()
         if init == "fan_in":
@@ -114,13 +118,13 @@ class Linear(Module):
         self.grads = {k: np.zeros_like(v) for k, v in self.params.items()}
         self.x = None
 
-    def forward(self, x):
+    def forward(self, x: np.ndarray) -> np.ndarray:
         self.x = x                                             # cache: (N, in)
         y = x @ self.params["W"]                               # (N, in) @ (in, out) -> (N, out)
         y += self.params["b"]                                  # + (out,), broadcast over rows, in place
         return y
 
-    def backward(self, grad_out, param_grads=True, input_grad=True):
+    def backward(self, grad_out: np.ndarray, param_grads: bool = True, input_grad: bool = True) -> np.ndarray | None:
         W = self.params["W"]
         if param_grads:
             self.grads["W"] += self.x.T @ grad_out            # dL/dW = xᵀ dL/dy: (in, N) @ (N, out)
@@ -140,30 +144,30 @@ class Linear(Module):
 class ReLU(Module):
     """y = max(x, 0);  dy/dx = 1[x > 0] (we take 0 at the kink x = 0)."""
 
-    def forward(self, x):
+    def forward(self, x: np.ndarray) -> np.ndarray:
         self.mask = x > 0                                     # cache: (N, D) booleans
         return np.maximum(x, 0)
 
-    def backward(self, grad_out, param_grads=True, input_grad=True):
+    def backward(self, grad_out: np.ndarray, param_grads: bool = True, input_grad: bool = True) -> np.ndarray | None:
         return grad_out * self.mask                           # local derivative × upstream gradient
 
 
 class Tanh(Module):
     """y = tanh(x);  dy/dx = 1 − y²."""
 
-    def forward(self, x):
+    def forward(self, x: np.ndarray) -> np.ndarray:
         self.y = np.tanh(x)                                   # cache the output: the derivative uses it
         return self.y
 
-    def backward(self, grad_out, param_grads=True, input_grad=True):
+    def backward(self, grad_out: np.ndarray, param_grads: bool = True, input_grad: bool = True) -> np.ndarray | None:
         return grad_out * (1 - self.y * self.y)
 
 
 class Identity(Module):
-    def forward(self, x):
+    def forward(self, x: np.ndarray) -> np.ndarray:
         return x
 
-    def backward(self, grad_out, param_grads=True, input_grad=True):
+    def backward(self, grad_out: np.ndarray, param_grads: bool = True, input_grad: bool = True) -> np.ndarray | None:
         return grad_out
 
 
@@ -173,7 +177,7 @@ ACTIVATIONS = {"relu": ReLU, "tanh": Tanh, "identity": Identity, None: Identity}
 # ----------------------------------------------------------------------------------------------------
 # Normalisation
 # ----------------------------------------------------------------------------------------------------
-def _normalise_backward(grad_xhat, xhat, inv_std, axis):
+def _normalise_backward(grad_xhat: np.ndarray, xhat: np.ndarray, inv_std: np.ndarray, axis: int) -> np.ndarray:
     """Backward of x̂ = (x − μ) / √(σ² + ε) where μ, σ² are the mean and (biased) variance over `axis`.
 
     dL/dx = (1/√(σ²+ε)) · (g − mean(g) − x̂ · mean(g · x̂)),   g = dL/dx̂, means over `axis`.
@@ -186,20 +190,20 @@ def _normalise_backward(grad_xhat, xhat, inv_std, axis):
 class LayerNorm(Module):
     """y = γ x̂ + β,  x̂ = (x − μ) / √(σ² + ε), μ and σ² over the features of each row.  (N, D) -> (N, D)."""
 
-    def __init__(self, dim: int, eps: float = 1e-5, dtype=DTYPE) -> None:
+    def __init__(self, dim: int, eps: float = 1e-5, dtype: DTypeLike = DTYPE) -> None:
         super().__init__()
         self.eps = eps
         self.params = {"gamma": np.ones(dim, dtype), "beta": np.zeros(dim, dtype)}
         self.grads = {k: np.zeros_like(v) for k, v in self.params.items()}
 
-    def forward(self, x):
+    def forward(self, x: np.ndarray) -> np.ndarray:
         mu = x.mean(axis=1, keepdims=True)                    # (N, 1)
         var = x.var(axis=1, keepdims=True)                    # (N, 1), biased
         self.inv_std = 1.0 / np.sqrt(var + self.eps)          # (N, 1)
         self.xhat = (x - mu) * self.inv_std                   # (N, D)
         return self.params["gamma"] * self.xhat + self.params["beta"]
 
-    def backward(self, grad_out, param_grads=True, input_grad=True):
+    def backward(self, grad_out: np.ndarray, param_grads: bool = True, input_grad: bool = True) -> np.ndarray | None:
         if param_grads:
             self.grads["gamma"] += (grad_out * self.xhat).sum(axis=0)   # (N, D) -> (D,)
             self.grads["beta"] += grad_out.sum(axis=0)
@@ -216,14 +220,14 @@ class BatchNorm1d(Module):
     eval mode:  x̂ = (x − m) / √(v + ε), a fixed affine map; rows no longer influence each other.
     """
 
-    def __init__(self, dim: int, momentum: float = 0.1, eps: float = 1e-5, dtype=DTYPE) -> None:
+    def __init__(self, dim: int, momentum: float = 0.1, eps: float = 1e-5, dtype: DTypeLike = DTYPE) -> None:
         super().__init__()
         self.momentum, self.eps = momentum, eps
         self.params = {"gamma": np.ones(dim, dtype), "beta": np.zeros(dim, dtype)}
         self.grads = {k: np.zeros_like(v) for k, v in self.params.items()}
         self.buffers = {"running_mean": np.zeros(dim, dtype), "running_var": np.ones(dim, dtype)}
 
-    def forward(self, x):
+    def forward(self, x: np.ndarray) -> np.ndarray:
         if self.training:
             n = x.shape[0]
             if n < 2:
@@ -243,7 +247,7 @@ class BatchNorm1d(Module):
         self.used_batch_stats = self.training
         return self.params["gamma"] * self.xhat + self.params["beta"]
 
-    def backward(self, grad_out, param_grads=True, input_grad=True):
+    def backward(self, grad_out: np.ndarray, param_grads: bool = True, input_grad: bool = True) -> np.ndarray | None:
         if param_grads:
             self.grads["gamma"] += (grad_out * self.xhat).sum(axis=0)
             self.grads["beta"] += grad_out.sum(axis=0)
@@ -265,7 +269,8 @@ class MLP(Module):
     sizes       [in, h1, …, hk, out]: the widths, e.g. [24, 256, 256, 4] for a BipedalWalker actor.
     activation  "relu" or "tanh" after every hidden layer; ``output_activation`` after the last.
     norm        None, "batch" or "layer": a normalisation between each hidden Linear and its activation
-                (seed 001's DDPG actor puts batch norm before each ReLU).
+                (the DDPG paper batch-normalises the layers of its actor: Lillicrap et al. 2016,
+                arXiv:1509.02971, section 7).
     init        "pytorch": every Linear fan-in uniform.  "ddpg": fan-in uniform for hidden layers and
                 U(±3e-3) for the output layer (Lillicrap et al., section 7).
     join_at     index of a Linear layer that also takes a second input (``join_dim`` wide) concatenated
@@ -277,8 +282,9 @@ class MLP(Module):
     backward(g)            g: (N, out) -> dL/dx, or (dL/dx, dL/djoined) when the MLP has a join.
     """
 
-    def __init__(self, sizes, activation="relu", output_activation=None, norm=None, init="pytorch",
-                 join_at=None, join_dim=0, rng=None, dtype=DTYPE) -> None:
+    def __init__(self, sizes: Sequence[int], activation: str = "relu", output_activation: str | None = None,
+                 norm: str | None = None, init: str = "pytorch", join_at: int | None = None, join_dim: int = 0,
+                 rng: np.random.Generator | None = None, dtype: DTypeLike = DTYPE) -> None:
         super().__init__()
         if len(sizes) < 2:
             raise ValueError(f"an MLP needs at least [in, out] sizes, got {sizes}")
@@ -310,13 +316,13 @@ class MLP(Module):
                 for k, v in getattr(layer, name).items():
                     getattr(self, name)[f"{j}.{k}"] = v
 
-    def train(self, mode: bool = True) -> "MLP":
+    def train(self, mode: bool = True) -> MLP:
         self.training = mode
         for layer in self.layers:
             layer.train(mode)
         return self
 
-    def forward(self, x, joined=None):
+    def forward(self, x: np.ndarray, joined: np.ndarray | None = None) -> np.ndarray:
         if (joined is None) != (self.join_at is None):
             raise ValueError("pass `joined` exactly when the MLP was built with join_at")
         h = x
@@ -326,7 +332,8 @@ class MLP(Module):
             h = layer.forward(h)
         return h
 
-    def backward(self, grad_out, param_grads=True, input_grad=True):
+    def backward(self, grad_out: np.ndarray, param_grads: bool = True, input_grad: bool = True
+                 ) -> np.ndarray | tuple[np.ndarray, np.ndarray] | None:
         g, grad_joined = grad_out, None
         for j in range(len(self.layers) - 1, -1, -1):
             need_dx = j > 0 or input_grad        # the first layer's dL/dx only when the caller wants it

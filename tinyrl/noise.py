@@ -2,7 +2,8 @@
 
 GaussianNoise      ε ~ N(0, σ²), optionally clipped to [−c, c] (TD3's target policy smoothing)
 OUNoise            the Ornstein–Uhlenbeck process of the DDPG paper (temporally correlated)
-LinearSchedule     σ decayed linearly over environment steps (seed 001: 0.25 → 0.02)
+LinearSchedule     σ decayed linearly over environment steps (e.g. 0.25 → 0.02: explore widely early,
+                   act nearly greedily once the policy is good)
 
 ``sigma`` may be a number or a ``LinearSchedule``; ``sample(step)`` reads it at that environment step.
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 
 @dataclass
@@ -22,7 +24,7 @@ class LinearSchedule:
     end: float
     duration: int
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.duration <= 0:
             raise ValueError(f"LinearSchedule duration must be > 0 steps, got {self.duration}")
 
@@ -31,14 +33,15 @@ class LinearSchedule:
         return self.start + (self.end - self.start) * frac
 
 
-def _sigma_at(sigma, step: int) -> float:
+def _sigma_at(sigma: float | LinearSchedule, step: int) -> float:
     return float(sigma(step)) if callable(sigma) else float(sigma)
 
 
 class GaussianNoise:
     """ε ~ N(0, σ²) per action dimension; with ``clip``, ε ← clip(ε, −c, c).   -> (act_dim,) or (N, act_dim)."""
 
-    def __init__(self, act_dim: int, sigma=0.1, clip: float | None = None, rng=None, dtype=np.float32):
+    def __init__(self, act_dim: int, sigma: float | LinearSchedule = 0.1, clip: float | None = None,
+                 rng: np.random.Generator | None = None, dtype: DTypeLike = np.float32) -> None:
         self.act_dim, self.sigma, self.clip, self.dtype = act_dim, sigma, clip, dtype
         self.rng = rng if rng is not None else np.random.default_rng()
 
@@ -69,8 +72,8 @@ class OUNoise:
     dt = 1e-2 as in OpenAI Baselines' DDPG.
     """
 
-    def __init__(self, act_dim: int, sigma=0.2, theta: float = 0.15, mu: float = 0.0, dt: float = 1e-2,
-                 rng=None, dtype=np.float32):
+    def __init__(self, act_dim: int, sigma: float | LinearSchedule = 0.2, theta: float = 0.15, mu: float = 0.0,
+                 dt: float = 1e-2, rng: np.random.Generator | None = None, dtype: DTypeLike = np.float32) -> None:
         self.act_dim, self.sigma, self.theta, self.mu, self.dt, self.dtype = act_dim, sigma, theta, mu, dt, dtype
         self.rng = rng if rng is not None else np.random.default_rng()
         self.x = np.full(act_dim, mu, dtype=dtype)

@@ -6,13 +6,18 @@ Neither optimiser zeroes the gradients: call ``module.zero_grad()`` before each 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from .nn import Module
 
 
 class SGD:
     """θ ← θ − η (g + λ θ)   (λ: L2 weight decay added to the gradient)."""
 
-    def __init__(self, module, lr: float = 1e-2, weight_decay: float = 0.0) -> None:
+    def __init__(self, module: Module, lr: float = 1e-2, weight_decay: float = 0.0) -> None:
         self.params, self.grads = module.params, module.grads
         self.lr, self.weight_decay = lr, weight_decay
 
@@ -23,15 +28,16 @@ class SGD:
                 g = g + self.weight_decay * theta
             theta -= self.lr * g
 
-    def state_dict(self) -> dict:
+    def state_dict(self) -> dict[str, np.ndarray]:
         return {}
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         pass
 
 
 class Adam:
-    """Kingma & Ba (2015), Algorithm 1, with optional L2 weight decay (as in DDPG's critic, λ = 1e-2).
+    """Kingma & Ba (2015), "Adam: A Method for Stochastic Optimization", ICLR 2015, arXiv:1412.6980,
+    Algorithm 1, with optional L2 weight decay (as in DDPG's critic, λ = 1e-2).
 
     For every parameter θ with gradient g, at step t = 1, 2, …:
         g  ← g + λ θ                       (L2 penalty λ/2 ‖θ‖², added to the gradient)
@@ -42,7 +48,7 @@ class Adam:
         θ  ← θ − η m̂ / (√v̂ + ε)
     """
 
-    def __init__(self, module, lr: float = 1e-3, betas=(0.9, 0.999), eps: float = 1e-8,
+    def __init__(self, module: Module, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
                  weight_decay: float = 0.0) -> None:
         self.params, self.grads = module.params, module.grads
         self.lr, (self.beta1, self.beta2), self.eps, self.weight_decay = lr, betas, eps, weight_decay
@@ -84,13 +90,13 @@ class Adam:
                 m[np.abs(m) < self.FLUSH_BELOW] = 0.0
                 v[v < self.FLUSH_BELOW] = 0.0
 
-    def state_dict(self) -> dict:
+    def state_dict(self) -> dict[str, np.ndarray]:
         state = {"t": np.array(self.t)}
         state.update({f"m.{k}": v.copy() for k, v in self.m.items()})
         state.update({f"v.{k}": v.copy() for k, v in self.v.items()})
         return state
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         self.t = int(state["t"])
         for k in self.params:
             self.m[k][...] = state[f"m.{k}"]

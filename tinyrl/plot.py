@@ -1,17 +1,25 @@
-"""Learning curves: one run as a line; several runs as their mean and a 95 % band (μ ± 1.96 SE, the
-band seed 003 draws over 15 runs). matplotlib is imported here only, so training never needs it."""
+"""Learning curves: one run as a line; several runs (seeds) as their mean and a 95 % band, μ ± 1.96 SE
+with SE = s / √runs: the normal-approximation confidence interval of the mean curve, which narrows as
+runs are added; each run is drawn too, as a thin line. matplotlib is imported here only, so
+training never needs it."""
 
 from __future__ import annotations
 
 import csv
+import os
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import TinyRLError
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-def read_curve(run_dir, metric: str = "eval_mean"):
+
+def read_curve(run_dir: str | os.PathLike, metric: str = "eval_mean") -> tuple[np.ndarray, np.ndarray]:
     """(steps, values) of one progress.csv column, skipping rows where it is empty."""
     path = Path(run_dir) / "progress.csv"
     if not path.is_file():
@@ -27,12 +35,12 @@ def read_curve(run_dir, metric: str = "eval_mean"):
     return np.array(steps), np.array(values)
 
 
-def _has_column(run_dir, name: str) -> bool:
+def _has_column(run_dir: str | os.PathLike, name: str) -> bool:
     with open(Path(run_dir) / "progress.csv", newline="") as f:
         return name in (csv.DictReader(f).fieldnames or [])
 
 
-def mean_band(curves):
+def mean_band(curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Runs on a common step grid (the steps all runs reached): -> steps, mean, half-width 1.96·SE."""
     common = sorted(set.intersection(*(set(s.tolist()) for s, _ in curves)))
     if not common:
@@ -44,7 +52,13 @@ def mean_band(curves):
     return grid, mean, 1.96 * se
 
 
-def plot_runs(runs, out, metric: str = "eval_mean", title: str | None = None) -> Path:
+def draw_runs(runs: Sequence[str | os.PathLike], metric: str = "eval_mean", title: str | None = None) -> Figure:
+    """The learning-curve figure of one run or several, not yet saved (``plot_runs`` saves it).
+
+    One run: its curve, and for eval_mean a band of ± the evaluation episodes' std where progress.csv
+    has eval_std. Several: each run as a thin line, their mean (``mean_band``) as a thick one with the
+    95 % band around it. The caller closes the figure (``matplotlib.pyplot.close(fig)``).
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -64,12 +78,126 @@ def plot_runs(runs, out, metric: str = "eval_mean", title: str | None = None) ->
         ax.plot(grid, mean, lw=2, color="tab:blue", label=f"mean of {len(curves)} runs")
         ax.fill_between(grid, mean - half, mean + half, alpha=0.25, color="tab:blue", label="95 % band (±1.96 SE)")
     ax.set_xlabel("environment steps")
-    ax.set_ylabel({"eval_mean": "greedy evaluation return"}.get(metric, metric))
+    ax.set_ylabel({"eval_mean": "greedy evaluation return",
+                   "eval_success": "greedy success rate"}.get(metric, metric))
     ax.set_title(title or ", ".join(sorted({Path(r).name for r in runs}))[:80])
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     fig.tight_layout()
+    return fig
+
+
+def plot_runs(runs: Sequence[str | os.PathLike], out: str | os.PathLike, metric: str = "eval_mean",
+              title: str | None = None) -> Path:
+    """Draw the runs (``draw_runs``) and save the figure as a PNG at ``out``; -> that path.
+
+    A sweep folder, given alone, is drawn by ``plot_sweep`` instead (and its summary written)."""
+    import matplotlib.pyplot as plt
+
+    if any(is_sweep(r) for r in runs):
+        if len(runs) != 1:
+            raise TinyRLError("a sweep folder is plotted on its own: tinyrl plot SWEEP_DIR")
+        return plot_sweep(runs[0], out, metric=metric, title=title)[0]
+    fig = draw_runs(runs, metric, title)
     out = Path(out)
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+# ----------------------------------------------------------------------------------------------------
+# Sweeps (tinyrl.sweep): every setting's seeds as a mean with its 95 % confidence interval
+# ----------------------------------------------------------------------------------------------------
+def is_sweep(path: str | os.PathLike) -> bool:
+    """True for a sweep folder (it holds sweep.json), False for a run folder."""
+    return (Path(path) / "sweep.json").is_file()
+
+
+def mean_ci_band(curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """Runs on their common step grid, as ``mean_band``, but with the band that suits the number of runs
+    n at each step: x̄ ± t_{0.975, n−1} · SE below 30 runs, x̄ ± 1.96 SE from 30 on
+    (``tinyrl.stats.interval95``); -> steps, mean, half-width (NaN for one run), the band's label."""
+    from .stats import band_label, interval95
+
+    common = sorted(set.intersection(*(set(s.tolist()) for s, _ in curves)))
+    if not common:
+        raise TinyRLError("the runs share no logged step; were they evaluated at the same interval?")
+    grid = np.array(common)
+    table = np.stack([v[np.searchsorted(s, grid)] for s, v in curves])     # (runs, steps)
+    intervals = [interval95(table[:, j]) for j in range(grid.size)]          # one per step, across runs
+    mean = np.array([i.mean for i in intervals])
+    half = np.array([i.half_width for i in intervals])
+    return grid, mean, half, band_label(len(curves))
+
+
+def draw_sweep(sweep_dir: str | os.PathLike, metric: str = "eval_mean", baseline: str | os.PathLike | None = None,
+               threshold: float | None = None, title: str | None = None) -> Figure:
+    """The figure of a sweep, not yet saved: per setting (one colour each) every seed as a thin line and
+    their mean as a thick one inside its 95 % band (``mean_ci_band``; the legend says which band); the
+    uniform random policy's mean as a dashed line (``baseline``, default SWEEP_DIR/baseline.json if
+    there is one) and ``threshold`` as a dotted one. Seeds without an evaluation yet are left out."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .sweep import load_sweep, read_baseline, sweep_runs
+
+    sweep_dir = Path(sweep_dir)
+    spec = load_sweep(sweep_dir)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=120)
+    drawn = 0
+    for i, setting in enumerate(spec["settings"]):
+        colour = colours[i % len(colours)]
+        curves = []
+        for r in sweep_runs(sweep_dir, spec):
+            if r.setting == setting["name"] and (r.path / "progress.csv").is_file():
+                try:
+                    curves.append(read_curve(r.path, metric))
+                except TinyRLError:              # no evaluation yet
+                    continue
+        if not curves:
+            continue
+        drawn += 1
+        for s, v in curves:
+            ax.plot(s, v, lw=0.6, alpha=0.35, color=colour)
+        if len(curves) == 1:
+            ax.plot(*curves[0], lw=2, color=colour, label=f"{setting['name']}: one seed, no band")
+            continue
+        grid, mean, half, label = mean_ci_band(curves)
+        ax.plot(grid, mean, lw=2, color=colour, label=f"{setting['name']}: mean of {len(curves)} seeds")
+        ax.fill_between(grid, mean - half, mean + half, alpha=0.2, color=colour, label=label)
+    if not drawn:
+        plt.close(fig)
+        raise TinyRLError(f"no run of {sweep_dir} has a '{metric}' value yet")
+    baseline_path = Path(baseline) if baseline else sweep_dir / "baseline.json"
+    if baseline or baseline_path.is_file():
+        base = read_baseline(baseline_path)
+        ax.axhline(base["mean"], color="0.3", ls="--", lw=1.2, label=f"uniform random policy: {base['mean']:.1f}")
+    if threshold is not None:
+        ax.axhline(threshold, color="0.5", ls=":", lw=1.2, label=f"threshold {threshold:g}")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel({"eval_mean": "greedy evaluation return",
+                   "eval_success": "greedy success rate"}.get(metric, metric))
+    ax.set_title(title or f"{spec['algo']} on {spec['env']}, {len(spec['seeds'])} seeds")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    fig.tight_layout()
+    return fig
+
+
+def plot_sweep(sweep_dir: str | os.PathLike, out: str | os.PathLike | None = None, metric: str = "eval_mean",
+               baseline: str | os.PathLike | None = None, threshold: float | None = None,
+               title: str | None = None) -> tuple[Path, dict, str]:
+    """Draw the sweep (``draw_sweep``) to ``out`` (default SWEEP_DIR/curve.png) and write its table,
+    SWEEP_DIR/summary.json and summary.md (``tinyrl.sweep.write_summary``); -> (png, summary, Markdown)."""
+    import matplotlib.pyplot as plt
+
+    from .sweep import write_summary
+
+    fig = draw_sweep(sweep_dir, metric, baseline, threshold, title)
+    out = Path(out) if out else Path(sweep_dir) / "curve.png"
+    fig.savefig(out)
+    plt.close(fig)
+    summary, text = write_summary(sweep_dir, threshold=threshold, baseline=baseline, metric=metric)
+    return out, summary, text

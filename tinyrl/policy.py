@@ -13,15 +13,22 @@ A policy file (``policy.npz``) records everything the greedy action needs, and n
 
 from __future__ import annotations
 
+import hashlib
+import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .checkpoint import load_npz, save_npz
 from .envs import ActionScaler
 from .errors import TinyRLError
 from .nn import MLP
 from .normalizer import Normalizer
+
+if TYPE_CHECKING:
+    from .agents.base import Agent
 
 FORMAT = "tinyrl-policy-2"
 READABLE = ("tinyrl-policy-1", FORMAT)    # format 1 (DDPG/TD3 before SAC and HER): a tanh head, flat obs
@@ -41,7 +48,9 @@ def greedy_action(actor_out: np.ndarray, head: str, act_dim: int) -> np.ndarray:
     raise TinyRLError(f"unknown policy head '{head}': known heads are {sorted(HEADS)}")
 
 
-def save_policy(path, agent, env_id: str, action_low, action_high, layout: dict, extra: dict | None = None) -> None:
+def save_policy(path: str | os.PathLike, agent: Agent, env_id: str, action_low: ArrayLike, action_high: ArrayLike,
+                layout: dict[str, int], extra: dict | None = None) -> None:
+    """Write the greedy policy of ``agent`` (its actor, and its buffer's normaliser if any) to ``path``."""
     actor = agent.nets["actor"]
     arrays = {f"actor/{k}": v for k, v in actor.state_dict().items()}
     normalizer = getattr(agent.buffer, "normalizer", None)
@@ -66,7 +75,7 @@ class Policy:
         self.layout = meta.get("layout") or {"observation": actor.sizes[0]}
         self.obs_dim = actor.sizes[0]        # the network's input: observation (+ desired goal)
 
-    def inputs(self, obs) -> np.ndarray:
+    def inputs(self, obs: ArrayLike | dict) -> np.ndarray:
         """obs -> the network's input: concat(observation, desired_goal) for a goal dict, normalised
         with the training run's statistics if it normalised."""
         if "desired_goal" in self.layout:
@@ -80,7 +89,7 @@ class Policy:
             raise TinyRLError(f"the policy takes observations of size {self.obs_dim}, got shape {x.shape}")
         return self.normalizer(x) if self.normalizer is not None else x
 
-    def __call__(self, obs):
+    def __call__(self, obs: ArrayLike | dict) -> np.ndarray:
         x = self.inputs(obs)
         single = x.ndim == 1
         a = greedy_action(self.actor.forward(x[None] if single else x), self.head, self.act_dim)
@@ -88,7 +97,7 @@ class Policy:
         return a[0] if single else a
 
 
-def resolve_policy_path(path) -> Path:
+def resolve_policy_path(path: str | os.PathLike) -> Path:
     """A run or results folder means its policy.npz."""
     path = Path(path)
     if path.is_dir():
@@ -96,7 +105,24 @@ def resolve_policy_path(path) -> Path:
     return path
 
 
-def load_policy(path) -> Policy:
+def policy_sha256(path: str | os.PathLike) -> str:
+    """The sha256 of a policy file's contents: every array it holds (``__meta__`` included), by name.
+
+    Each array adds its name, dtype, shape and raw bytes, in sorted name order. The hash names the
+    policy, not the file: an .npz is a zip whose bytes carry timestamps, so saving the same arrays twice
+    gives two different files but one hash. results/export.sh records it in eval.json, and
+    tests/test_results.py checks that the policy beside an evaluation is the one it evaluated.
+    """
+    digest = hashlib.sha256()
+    with np.load(resolve_policy_path(path), allow_pickle=False) as f:
+        for name in sorted(f.files):
+            array = np.ascontiguousarray(f[name])
+            digest.update(f"{name}|{array.dtype.str}|{array.shape}|".encode())
+            digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
+def load_policy(path: str | os.PathLike) -> Policy:
     arrays, meta = load_npz(resolve_policy_path(path), what="policy file")
     if meta.get("format") not in READABLE:
         raise TinyRLError(f"{path} is not a tinyrl policy file (format {meta.get('format')!r}); "

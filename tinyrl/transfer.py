@@ -1,7 +1,7 @@
 """Transfer: start a run from another run's trained networks (``tinyrl train … --init-from RUN``).
 
-The Fetch course slides this project follows wish for it: a FetchReach agent already knows how to move
-the gripper to a point, and FetchPush begins by moving the gripper to the block. The two tasks observe
+Why: a FetchReach agent already knows how to move the gripper to a point, and FetchPush begins by
+moving the gripper to the block, so a Push run started from a Reach run need not learn that again. The two tasks observe
 different vectors, so each network input is given a name and weights are mapped by name:
 
     FetchReach  observation (10) = grip_pos 3, gripper_state 2, grip_velp 3, gripper_vel 2

@@ -1,7 +1,8 @@
-"""DDPG: Deep Deterministic Policy Gradient (Lillicrap et al., 2016).
+"""DDPG: Deep Deterministic Policy Gradient.
 
-Algorithm 1 of the paper, as reproduced in seeds 001, 002 and 004 (numbered here; the tags
-``# [n]`` below cite these lines):
+Lillicrap, Hunt, Pritzel, Heess, Erez, Tassa, Silver & Wierstra (2016), "Continuous control with deep
+reinforcement learning", ICLR 2016, arXiv:1509.02971. Its Algorithm 1, line by line (numbered here;
+the tags ``# [n]`` below cite these lines):
 
      1  Randomly initialize critic Q(s, a|θ^Q) and actor μ(s|θ^μ) with weights θ^Q and θ^μ
      2  Initialize target networks Q′ and μ′ with weights θ^Q′ ← θ^Q, θ^μ′ ← θ^μ
@@ -21,24 +22,26 @@ Algorithm 1 of the paper, as reproduced in seeds 001, 002 and 004 (numbered here
     15      end for
     16  end for
 
-┌─ Where this code departs from the pseudocode ────────────────────────────────────────────────────┐
-│ • The target is y = r + γ (1 − d) Q′(s′, μ′(s′)) with d = "terminated", never "truncated": at a     │
-│   time limit the target still bootstraps from s′ (the paper's pseudocode has no d at all).         │
-│ • The first ``start_steps`` env steps take uniform random actions and make no gradient steps.      │
-│ • The default noise is the paper's Ornstein–Uhlenbeck process (θ = 0.15, σ = 0.2); Gaussian noise   │
-│   (seed 002) and a decaying σ (seed 001) are options.                                               │
-│ • The exploratory action is clipped to [−1, 1]; actions live there and the runner rescales them.   │
-│ • "Minimizing the loss" in [12] and the ascent in [13] are one Adam step each.                     │
+┌─ Where this code departs from the pseudocode ────────────────────────────────────────────────────────┐
+│ • The target is y = r + γ (1 − d) Q′(s′, μ′(s′)) with d = "terminated", never "truncated": at a      │
+│   time limit the target still bootstraps from s′ (the paper's pseudocode has no d at all).           │
+│ • The first ``start_steps`` env steps take uniform random actions and make no gradient steps.        │
+│ • The default noise is the paper's Ornstein–Uhlenbeck process (θ = 0.15, σ = 0.2); Gaussian noise    │
+│   (TD3's paper, arXiv:1802.09477, found OU noise no better) and a linearly decaying σ are options.   │
+│ • The exploratory action is clipped to [−1, 1]; actions live there and the runner rescales them.     │
+│ • "Minimizing the loss" in [12] and the ascent in [13] are one Adam step each.                       │
 │ • Minibatches are drawn uniformly with replacement.                                                  │
-│ • Episode resets and the move s_t ← s_{t+1} happen in tinyrl.envs.EnvRunner, shared by every agent. │
+│ • Episode resets and the move s_t ← s_{t+1} happen in tinyrl.envs.EnvRunner, shared by every agent.  │
 └──────────────────────────────────────────────────────────────────────────────────────────────────────┘
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 from ..buffers import ReplayBuffer
 from ..losses import mse_loss, policy_loss
@@ -46,10 +49,15 @@ from ..nn import MLP, clone, soft_update
 from ..optim import Adam
 from .base import Agent, DeterministicConfig, exploration_noise
 
+if TYPE_CHECKING:
+    from ..envs import EnvRunner
+    from ..her import HERBuffer
+
 
 @dataclass
 class DDPGConfig(DeterministicConfig):
-    """The DDPG paper's defaults (section 7); the fields are documented in ``AgentConfig`` and ``DeterministicConfig``."""
+    """The DDPG paper's defaults (Lillicrap et al. 2016, section 7); the fields are documented in
+    ``AgentConfig`` and ``DeterministicConfig``."""
 
     hidden: tuple = (400, 300)
     actor_lr: float = 1e-4
@@ -67,8 +75,8 @@ class DDPGConfig(DeterministicConfig):
 class DDPG(Agent):
     name = "ddpg"
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, seed: int = 0, dtype=np.float32,
-                 buffer=None) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, seed: int = 0, dtype: DTypeLike = np.float32,
+                 buffer: ReplayBuffer | HERBuffer | None = None) -> None:
         self.cfg, self.obs_dim, self.act_dim = cfg, obs_dim, act_dim
         self.rng = np.random.default_rng(seed)
         sizes_pi, sizes_q = [obs_dim, *cfg.hidden, act_dim], [obs_dim, *cfg.hidden, 1]
@@ -90,7 +98,7 @@ class DDPG(Agent):
                      "actor_target": self.actor_target, "critic_target": self.critic_target}
         self.opts = {"actor": self.actor_opt, "critic": self.critic_opt}
 
-    def train_step(self, env) -> dict:
+    def train_step(self, env: EnvRunner) -> dict[str, float]:
         """One pass through lines [5]-[14] for the env step t = counters["env_steps"] + 1."""
         cfg, t = self.cfg, self.counters["env_steps"]
         # [5] a new episode (the runner has reset the env and holds s_1): reset the random process N
@@ -112,7 +120,7 @@ class DDPG(Agent):
             return {}
         return self.update()
 
-    def update(self) -> dict:
+    def update(self) -> dict[str, float]:
         """Lines [10]-[14]: one gradient step of the critic, then of the actor, then the targets."""
         cfg = self.cfg
         # [10] sample a random minibatch of N transitions (s_i, a_i, r_i, s_{i+1}, d_i) from R

@@ -2,8 +2,9 @@
 Kumar, Zhu, Gupta, Abbeel & Levine, 2018, "Soft Actor-Critic Algorithms and Applications",
 arXiv:1812.05905).
 
-The algorithm as a course on HER and the Fetch arm writes it (Haarnoja et al.'s Algorithm 1 with
-twin Q-functions and the temperature step, numbered here; the tags ``# [n]`` below cite these lines):
+The paper's Algorithm 1 (twin soft Q-functions, a learned temperature), with each of its gradient
+steps written out as the loss it minimises (sections 4 and 5 of the paper) and the minibatch sampling
+made explicit; numbered here, and the tags ``# [n]`` below cite these lines:
 
      1  Initialize critic networks Q_w1, Q_w2, actor network π_θ(a|s)
      2  Initialize replay buffer D, target networks w′1 ← w1, w′2 ← w2
@@ -28,12 +29,15 @@ learned ([13]); no target actor, no target smoothing noise, no delay.
 
 Where this code departs from the pseudocode:
   • d in y = r + γ (1 − d)(min Q′ − α log π) is "terminated", never "truncated": at a time limit the
-    target still bootstraps from s′ (the pseudocode omits d; the paper's code keeps it and so do we).
+    target still bootstraps from s′ (the pseudocode omits d; the authors' code, rail-berkeley/softlearning,
+    keeps it and so do we).
   • The first ``start_steps`` env steps take uniform random actions and make no gradient steps.
   • α is learned as log α (so α = exp(log α) stays positive), one Adam step per gradient step on the
-    paper's J(α) (its eq. 18), ∂J/∂log α = −α · N⁻¹ Σ (log π + H̄). The course's line 13 and several
-    codes (CleanRL, Stable-Baselines3) write −log α (log π + H̄) instead: the same fixed point
-    (log π = −H̄ on average), a gradient smaller by the factor α, which Adam's scaling mostly absorbs.
+    paper's J(α) (its eq. 18), ∂J/∂log α = −α · N⁻¹ Σ (log π + H̄), as CleanRL does
+    (vwxyzjn/cleanrl, ``cleanrl/sac_continuous_action.py``). Stable-Baselines3
+    (DLR-RM/stable-baselines3, ``stable_baselines3/sac/sac.py``) minimises −log α (log π + H̄) instead:
+    the same fixed point (log π = −H̄ on average), a gradient smaller by the factor α, which Adam's
+    scaling mostly absorbs.
   • H̄ = −|A| (−dim(action)), the paper's heuristic; ``target_entropy`` overrides it.
   • log σ is squashed into [log_std_min, log_std_max] with a tanh (distributions.py says why).
   • Each "minimize"/"maximize" in [10], [12], [13] is one Adam step on the minibatch loss; L_Q is
@@ -47,15 +51,21 @@ Where this code departs from the pseudocode:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 from ..buffers import ReplayBuffer
 from ..distributions import SquashedGaussian
 from ..losses import mse_loss
 from ..nn import MLP, Module, clone, soft_update
 from ..optim import Adam
-from .base import Agent, AgentConfig
+from .base import FLAG, Agent, AgentConfig, number
+
+if TYPE_CHECKING:
+    from ..envs import EnvRunner
+    from ..her import HERBuffer
 
 
 @dataclass
@@ -82,11 +92,20 @@ class SACConfig(AgentConfig):
     log_std_max: float = 2.0
     """H: the upper bound of log σ(s)."""
 
+    VALID = {**AgentConfig.VALID, "alpha": number(above=0), "learn_alpha": FLAG, "alpha_lr": number(above=0),
+             "target_entropy": number(nullable=True), "log_std_min": number(), "log_std_max": number()}
+
+    def check_relations(self) -> None:
+        super().check_relations()
+        if not self.log_std_min < self.log_std_max:
+            raise ValueError(f"invalid settings log_std_min = {self.log_std_min}, log_std_max = "
+                             f"{self.log_std_max}: the lower bound of log σ must be below the upper one")
+
 
 class Temperature(Module):
     """α = exp(log α), with log α a one-element parameter, so Adam and checkpoints treat it as any weight."""
 
-    def __init__(self, alpha: float, dtype=np.float32) -> None:
+    def __init__(self, alpha: float, dtype: DTypeLike = np.float32) -> None:
         super().__init__()
         self.params = {"log_alpha": np.array([np.log(alpha)], dtype)}
         self.grads = {"log_alpha": np.zeros(1, dtype)}
@@ -107,8 +126,8 @@ class SAC(Agent):
         "entropy": "−mean log π(ã|s), an estimate of the policy's entropy (nats); it settles near H̄ = −|A|",
     }
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig, seed: int = 0, dtype=np.float32,
-                 buffer=None) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig, seed: int = 0, dtype: DTypeLike = np.float32,
+                 buffer: ReplayBuffer | HERBuffer | None = None) -> None:
         self.cfg, self.obs_dim, self.act_dim, self.dtype = cfg, obs_dim, act_dim, dtype
         self.rng = np.random.default_rng(seed)
         sizes_pi, sizes_q = [obs_dim, *cfg.hidden, 2 * act_dim], [obs_dim, *cfg.hidden, 1]
@@ -137,12 +156,12 @@ class SAC(Agent):
         self.opts = {"actor": self.actor_opt, "critic1": self.critic1_opt, "critic2": self.critic2_opt,
                      "temperature": self.alpha_opt}
 
-    def sample_action(self, x: np.ndarray):
+    def sample_action(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """ã ~ π_θ(·|s) by reparameterisation, and log π_θ(ã|s).   x: (N, obs_dim) -> (N, A), (N, 1)"""
         eps = self.rng.standard_normal((x.shape[0], self.act_dim), dtype=self.dtype)   # ε ~ N(0, I)
         return self.pi.forward(self.actor.forward(x), eps)
 
-    def train_step(self, env) -> dict:
+    def train_step(self, env: EnvRunner) -> dict[str, float]:
         """One pass through lines [5]-[14] for the env step t = counters["env_steps"] + 1."""
         cfg, t = self.cfg, self.counters["env_steps"]
         obs = env.obs
@@ -162,7 +181,7 @@ class SAC(Agent):
             return {}
         return self.update()
 
-    def update(self) -> dict:
+    def update(self) -> dict[str, float]:
         """Lines [7]-[14]: one gradient step of both critics, of the actor, of α, and the targets."""
         cfg = self.cfg
         alpha = self.temperature.alpha

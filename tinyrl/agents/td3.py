@@ -1,7 +1,8 @@
-"""TD3: Twin Delayed Deep Deterministic policy gradient (Fujimoto, van Hoof & Meger, 2018).
+"""TD3: Twin Delayed Deep Deterministic policy gradient.
 
-Algorithm 1 of the paper, as reproduced in seeds 000, 001, 003 and 004 (numbered here; the tags
-``# [n]`` below cite these lines):
+Fujimoto, van Hoof & Meger (2018), "Addressing Function Approximation Error in Actor-Critic Methods",
+ICML 2018, arXiv:1802.09477. Its Algorithm 1, line by line (numbered here; the tags ``# [n]`` below
+cite these lines):
 
      1  Initialize critic networks Q_θ1, Q_θ2, and actor network π_φ with random parameters θ1, θ2, φ
      2  Initialize target networks θ′1 ← θ1, θ′2 ← θ2, φ′ ← φ
@@ -24,32 +25,39 @@ Algorithm 1 of the paper, as reproduced in seeds 000, 001, 003 and 004 (numbered
 TD3's three changes to DDPG: clipped double-Q learning (two critics, the min in [10]), target policy
 smoothing (the clipped noise in [9]), delayed policy and target updates ([12]).
 
-┌─ Where this code departs from the pseudocode ────────────────────────────────────────────────────┐
-│ • d in y = r + γ (1 − d) min Q′ is "terminated", never "truncated": at a time limit the target     │
-│   still bootstraps from s′ (the pseudocode omits d; the paper's code keeps it and so do we).        │
-│ • The first ``start_steps`` env steps take uniform random actions and make no gradient steps        │
+┌─ Where this code departs from the pseudocode ────────────────────────────────────────────────────────┐
+│ • d in y = r + γ (1 − d) min Q′ is "terminated", never "truncated": at a time limit the target       │
+│   still bootstraps from s′ (the pseudocode omits d; the authors' code, sfujim/TD3 ``TD3.py``,        │
+│   keeps it and so do we).                                                                            │
+│ • The first ``start_steps`` env steps take uniform random actions and make no gradient steps         │
 │   (the paper does the same for 10k/25k steps; its pseudocode doesn't show it).                       │
-│ • ã is clipped to the action range [−1, 1] after the noise is added (the paper's code does this).  │
-│ • "t mod d" counts gradient steps, not env steps (the same when one follows the other).             │
-│ • Actions live in [−1, 1]; the runner rescales them to the environment's bounds.                   │
-│ • Each "argmin" in [11] is one Adam step on the minibatch loss, as in the paper's code.             │
+│ • ã is clipped to the action range [−1, 1] after the noise is added (the paper's code does this).    │
+│ • "t mod d" counts gradient steps, not env steps (the same when one follows the other).              │
+│ • Actions live in [−1, 1]; the runner rescales them to the environment's bounds.                     │
+│ • Each "argmin" in [11] is one Adam step on the minibatch loss, as in the paper's code.              │
 │ • Minibatches are drawn uniformly with replacement.                                                  │
-│ • Episode resets and the move s ← s′ happen in tinyrl.envs.EnvRunner, shared by every agent.        │
+│ • Episode resets and the move s ← s′ happen in tinyrl.envs.EnvRunner, shared by every agent.         │
 └──────────────────────────────────────────────────────────────────────────────────────────────────────┘
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 from ..buffers import ReplayBuffer
 from ..losses import mse_loss, policy_loss
 from ..nn import MLP, clone, soft_update
 from ..noise import GaussianNoise
 from ..optim import Adam
-from .base import Agent, DeterministicConfig, exploration_noise
+from .base import Agent, DeterministicConfig, exploration_noise, integer, number
+
+if TYPE_CHECKING:
+    from ..envs import EnvRunner
+    from ..her import HERBuffer
 
 
 @dataclass
@@ -71,12 +79,15 @@ class TD3Config(DeterministicConfig):
     policy_delay: int = 2
     """d: one actor update and one target update per d critic updates ([12])."""
 
+    VALID = {**DeterministicConfig.VALID, "target_noise_sigma": number(0), "target_noise_clip": number(0),
+             "policy_delay": integer(1)}
+
 
 class TD3(Agent):
     name = "td3"
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: TD3Config, seed: int = 0, dtype=np.float32,
-                 buffer=None) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: TD3Config, seed: int = 0, dtype: DTypeLike = np.float32,
+                 buffer: ReplayBuffer | HERBuffer | None = None) -> None:
         self.cfg, self.obs_dim, self.act_dim = cfg, obs_dim, act_dim
         self.rng = np.random.default_rng(seed)
         sizes_pi, sizes_q = [obs_dim, *cfg.hidden, act_dim], [obs_dim, *cfg.hidden, 1]
@@ -103,7 +114,7 @@ class TD3(Agent):
                      "critic2_target": self.critic2_target}
         self.opts = {"actor": self.actor_opt, "critic1": self.critic1_opt, "critic2": self.critic2_opt}
 
-    def train_step(self, env) -> dict:
+    def train_step(self, env: EnvRunner) -> dict[str, float]:
         """One pass through lines [5]-[15] for the env step t = counters["env_steps"] + 1."""
         cfg, t = self.cfg, self.counters["env_steps"]
         # (not in the pseudocode) a new episode: reset the exploration noise; only OU noise has a state
@@ -125,7 +136,7 @@ class TD3(Agent):
             return {}
         return self.update()
 
-    def update(self) -> dict:
+    def update(self) -> dict[str, float]:
         """Lines [8]-[15]: one gradient step of both critics; every d-th call also the actor and targets."""
         cfg = self.cfg
         # [8] sample a mini-batch of N transitions (s, a, r, s′, d) from B
