@@ -1,0 +1,258 @@
+# %% [markdown]
+# # Lesson 7 — DDPG on Pendulum, with the pseudocode running
+#
+#     python lessons/07_ddpg_on_pendulum.py            (about 15 seconds; --full: the 20k-step preset, ~3 min)
+#
+# Everything so far comes together: an actor and a critic (lessons 1–3, 6), exploration noise
+# (lesson 4), a replay buffer and Bellman targets with a target network (lesson 5). DDPG (Lillicrap
+# et al., 2016, "Continuous control with deep reinforcement learning", arXiv:1509.02971,
+# Algorithm 1) is those pieces in one loop. `tinyrl/agents/ddpg.py` opens with that algorithm as a
+# numbered list and tags each block of code with the line it implements: `# [11]`, `# [12]`, ….
+# Here we *watch* those tags as the code runs, then train on Pendulum-v1 and check what the critic
+# learned against the returns the policy really earns.
+#
+# Pendulum-v1 pays −(θ² + 0.1 θ̇² + 0.001 u²) per step for 200 steps (θ = 0 is upright): an untrained
+# policy scores −1,000 or worse; one that swings up and then balances, better than −250 (the README's
+# 20k-step runs score about −160).
+#
+# Exercise at the end: the soft target update of line [14].
+
+# %%
+import inspect
+import re
+import sys
+
+import numpy as np
+
+from lessonkit import FULL, Checks, figure, pyplot, quote_between, try_exercise
+from tinyrl.agents import ddpg as ddpg_module
+from tinyrl.agents.ddpg import DDPG, DDPGConfig
+from tinyrl.envs import EnvRunner, make_env
+from tinyrl.evaluate import evaluate
+from tinyrl.nn import MLP, soft_update
+from tinyrl.presets import preset
+from tinyrl.train import agent_policy
+
+checks = Checks("Lesson 7")
+
+# %% [markdown]
+# ## 1. The pseudocode, read from the agent's file
+
+# %%
+PSEUDOCODE = {}
+for line in ddpg_module.__doc__.splitlines():
+    m = re.match(r"^\s{3,6}(\d{1,2})\s+(\S.*)$", line)
+    if m:
+        PSEUDOCODE[int(m.group(1))] = m.group(2).strip()
+for number, text in PSEUDOCODE.items():
+    print(f"{number:3d}  {text}")
+checks("the agent's docstring holds the 16 numbered lines of Algorithm 1", sorted(PSEUDOCODE) == list(range(1, 17)))
+
+# %% [markdown]
+# ## 2. Watching the tags run
+#
+# Python can call a function on every line it executes (`sys.settrace`). We map each line of
+# `DDPG.train_step` and `DDPG.update` to the most recent `# [n]` tag above it, and print the tags in
+# the order the code reaches them. (Lines before the first tag of a function are plumbing and get none.)
+# Line [5]'s block runs at every step: it asks the runner whether an episode has just begun (and only
+# then resets the noise process N), and reads the current state s_t; the loops [4] and [6] are the
+# runner's and the trainer's, so they carry no tag in the agent.
+
+# %%
+def tag_map(function):
+    """{line number in the file: pseudocode line} for every line of the function after a tag."""
+    source, first = inspect.getsourcelines(function)
+    tags, current = {}, None
+    for offset, text in enumerate(source):
+        found = re.search(r"#\s*\[(\d+)\]", text)
+        if found:
+            current = int(found.group(1))
+        if current is not None:
+            tags[first + offset] = current
+    return tags
+
+
+TAGS = {DDPG.train_step.__code__: tag_map(DDPG.train_step), DDPG.update.__code__: tag_map(DDPG.update)}
+
+
+RESET_LINE = next(DDPG.train_step.__code__.co_firstlineno + i
+                  for i, text in enumerate(inspect.getsourcelines(DDPG.train_step)[0]) if "noise.reset()" in text)
+
+
+def run_traced(agent, runner):
+    """One agent.train_step -> (the pseudocode lines it ran, in order, each once per visit; whether the
+    line that resets the noise process ran)."""
+    visited, lines = [], set()
+
+    def on_line(frame, event, arg):
+        if event == "line":
+            lines.add((frame.f_code, frame.f_lineno))
+            tag = TAGS[frame.f_code].get(frame.f_lineno)
+            if tag is not None and (not visited or visited[-1] != tag):
+                visited.append(tag)
+        return on_line
+
+    def on_call(frame, event, arg):
+        return on_line if frame.f_code in TAGS else None
+
+    previous = sys.gettrace()
+    sys.settrace(on_call)
+    try:
+        agent.train_step(runner)
+    finally:
+        sys.settrace(previous)
+    return visited, (DDPG.train_step.__code__, RESET_LINE) in lines
+
+
+# Small settings so that this part runs at once: 16-16 networks, learning starts after 5 steps.
+tiny = DDPG(3, 1, DDPGConfig(hidden=(16, 16), batch_size=4, start_steps=5), seed=0)
+tiny_runner = EnvRunner(make_env("Pendulum-v1"), seed=0)
+runs = [run_traced(tiny, tiny_runner) for _ in range(6)]
+traces = [visited for visited, _ in runs]
+for step, (visited, reset) in enumerate(runs, start=1):
+    print(f"env step {step}: " + " → ".join(f"[{n}]" for n in visited) + ("   (noise process reset)" if reset else ""))
+print()
+for n in traces[-1]:
+    print(f"  [{n:2d}] {PSEUDOCODE[n]}")
+checks("a warm-up step (uniform random actions) runs [5] [7] [8] [9] and no gradient step",
+       traces[0] == traces[1] == [5, 7, 8, 9])
+checks("line [5]'s reset of the noise process N runs at the first step of an episode only",
+       [reset for _, reset in runs] == [True] + [False] * 5)
+checks("once learning starts, one env step runs lines [5] and [7] to [14] in the paper's order",
+       traces[-1] == [5, 7, 8, 9, 10, 11, 12, 13, 14])
+
+# %% [markdown]
+# The target of line [11], in the file, with the one change from the paper the box at the top of
+# `ddpg.py` explains: the factor (1 − d), with d = *terminated* (lesson 5).
+
+# %%
+quote_between(DDPG.update, "# [11]", "# [12]")
+
+# %% [markdown]
+# ## 3. Training
+#
+# Quick mode: 64-64 networks, batch 128, 1,000 uniform-random steps, then 9,000 steps of DDPG with
+# Gaussian noise σ = 0.1, actor and critic learning rates 1e-3, τ = 0.005, γ = 0.98, and the critic
+# taking the action at its input (these follow `tinyrl/presets.py`'s Pendulum settings, with smaller
+# networks). `--full` uses the preset itself: 256-256, batch 256, 20,000 steps.
+#
+# Every 2,000 steps we evaluate the greedy policy on 10 seeded episodes and compare what the critic
+# *believes* — Q(s₀, μ(s₀)) at each episode's first state — with what the policy *earns* from there:
+# the discounted return G = Σ γᵏ rₖ, followed for 400 steps (γ⁴⁰⁰ ≈ 3·10⁻⁴, so nothing is lost
+# by stopping there).
+
+# %%
+GAMMA = 0.98
+settings = dict(hidden=(256, 256), batch_size=256) if FULL else dict(hidden=(64, 64), batch_size=128)
+cfg = DDPGConfig(**settings, actor_lr=1e-3, critic_lr=1e-3, critic_weight_decay=0.0, gamma=GAMMA, tau=0.005,
+                 start_steps=1000, noise="gaussian", noise_sigma=0.1, critic_action_layer=0, init="pytorch")
+STEPS = 20_000 if FULL else 10_000
+env, eval_env = make_env("Pendulum-v1"), make_env("Pendulum-v1")
+long_env = make_env("Pendulum-v1", max_episode_steps=400)
+agent = DDPG(3, 1, cfg, seed=0)
+runner = EnvRunner(env, seed=0)
+policy = agent_policy(agent, env)
+
+
+def belief_and_truth(n=10, seed=100):
+    """Q(s₀, μ(s₀)) and the discounted return of the greedy policy from s₀, for n seeded start states."""
+    q, g = np.zeros(n), np.zeros(n)
+    for i in range(n):
+        obs, _ = long_env.reset(seed=seed + i)
+        q[i] = agent.critic.forward(obs[None].astype(np.float32), agent.act_greedy(obs)[None])[0, 0]
+        discount, done = 1.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = long_env.step(policy(obs))
+            g[i] += discount * reward
+            discount *= GAMMA
+            done = terminated or truncated
+    return q, g
+
+
+tuned = {k: v for k, v in preset("ddpg", "Pendulum-v1")["agent"].items() if FULL or k not in ("hidden", "batch_size")}
+checks("these are tinyrl/presets.py's Pendulum settings for DDPG" + ("" if FULL else ", but for the network and batch size"),
+       all(getattr(cfg, k) == v for k, v in tuned.items()))
+before = evaluate(policy, eval_env, episodes=10, seed=100).returns.mean()
+print(f"untrained greedy policy: {before:8.1f}")
+checks("the untrained policy scores −1,000 or worse", before <= -1000, f"{before:.1f}")
+log = []
+for step in range(1, STEPS + 1):
+    metrics = agent.train_step(runner)                 # lines [5]-[14], once
+    if step % 2000 == 0:
+        greedy = evaluate(policy, eval_env, episodes=10, seed=100).returns.mean()
+        q, g = belief_and_truth()
+        log.append((step, greedy, q.mean(), g.mean()))
+        print(f"step {step:6d}  greedy return {greedy:8.1f}   Q(s₀, μ(s₀)) {q.mean():8.1f}   "
+              f"discounted return G {g.mean():8.1f}   critic loss {metrics['critic_loss']:.3f}")
+after = log[-1][1]
+checks("DDPG learns to swing up and balance: greedy return above −250", after > -250, f"{after:.1f}")
+checks("and beats its untrained self by more than 800", after > before + 800, f"{before:.1f} -> {after:.1f}")
+
+# %% [markdown]
+# The critic starts near 0 — far above the truth, since every reward is negative — and its estimate
+# falls as bootstrapping carries the costs back from later states. Check that it has arrived:
+
+# %%
+bias = [q - g for _, _, q, g in log]
+print("Q − G at each evaluation: " + ", ".join(f"{b:+.1f}" for b in bias))
+checks("Q falls towards the discounted return: the gap shrinks to under a tenth of its first value",
+       abs(bias[-1]) < abs(bias[0]) / 10, f"{bias[0]:+.1f} -> {bias[-1]:+.1f}")
+checks("at the end, Q(s₀, μ(s₀)) is within 15 % of the return the policy really earns",
+       abs(bias[-1]) < 0.15 * abs(log[-1][3]), f"Q {log[-1][2]:.1f} vs G {log[-1][3]:.1f}")
+
+# %% [markdown]
+# ## 4. The pictures
+
+# %%
+plt = pyplot()
+fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4))
+ends = np.cumsum([length for _, length, _ in runner.finished])
+ax1.plot(ends, [ret for ret, *_ in runner.finished], ".", ms=4, alpha=0.6, label="training episodes (with noise)")
+ax1.plot([s for s, *_ in log], [r for _, r, *_ in log], "o-", lw=2, label="greedy evaluation, 10 episodes")
+ax1.axvline(cfg.start_steps, color="grey", lw=0.8, ls=":")
+ax1.set_xlabel("environment steps")
+ax1.set_ylabel("episode return")
+ax1.set_title("DDPG on Pendulum-v1", fontsize=9)
+ax1.legend(fontsize=8)
+ax1.grid(alpha=0.3)
+ax2.plot([s for s, *_ in log], [q for *_, q, _ in log], "o-", label="critic's belief Q(s₀, μ(s₀))")
+ax2.plot([s for s, *_ in log], [g for *_, g in log], "s--", label="discounted return G from s₀")
+ax2.set_xlabel("environment steps")
+ax2.set_ylabel("value, mean over 10 start states")
+ax2.set_title("the critic's belief comes down to the truth", fontsize=9)
+ax2.legend(fontsize=8)
+ax2.grid(alpha=0.3)
+fig.tight_layout()
+figure(fig, "07_ddpg_pendulum.png")
+
+# %% [markdown]
+# ## Exercise: the soft target update, line [14]
+#
+# Write θ′ ← τθ + (1 − τ)θ′ for every array of a target network, in place. The checker runs your
+# function and `tinyrl.nn.soft_update` on copies of the same networks and compares.
+
+# %%
+def polyak(target, source, tau):
+    for k, p in target.params.items():
+        p[...] = tau * source.params[k] + (1.0 - tau) * p
+
+
+def polyak_swapped(target, source, tau):               # the classic slip: τ on the wrong side
+    for k, p in target.params.items():
+        p[...] = (1.0 - tau) * source.params[k] + tau * p
+
+
+def check_polyak(update):
+    make = lambda seed: MLP([3, 8, 1], rng=np.random.default_rng(seed), dtype=np.float64)
+    source, mine, reference = make(1), make(2), make(2)
+    for _ in range(3):
+        update(mine, source, 0.005)
+        soft_update(reference, source, 0.005)
+    gap = max(np.max(np.abs(mine.params[k] - reference.params[k])) for k in mine.params)
+    return None if gap < 1e-12 else f"the target differs from soft_update's by up to {gap:.2e}"
+
+
+try_exercise(checks, "the soft target update", check_polyak, polyak, polyak_swapped)
+
+# %%
+checks.verdict()

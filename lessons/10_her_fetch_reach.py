@@ -1,0 +1,210 @@
+# %% [markdown]
+# # Lesson 10 — sparse rewards and Hindsight Experience Replay on FetchReach
+#
+#     python lessons/10_her_fetch_reach.py            (about a minute; --full: the 10k-step preset, 256-256)
+#
+# FetchReach-v4 (gymnasium-robotics, MuJoCo): move a robot arm's gripper to a goal in the air. The
+# reward is sparse — r = 0 if the gripper ends the step within 5 cm of the goal, else −1 — so an agent
+# that has never reached a goal sees only −1 and has nothing to tell its actions apart. Hindsight
+# Experience Replay (Andrychowicz et al., 2017, "Hindsight Experience Replay", arXiv:1707.01495) reads
+# every failed episode a second way: "had the goal been where the gripper went, this would have been
+# a success". It relabels stored transitions with goals the agent actually reached and recomputes
+# their rewards with the environment's own `compute_reward`.
+#
+# You will see: relabelling on one real episode, through the very buffer the trainer uses; then TD3
+# trained twice with the same settings, with HER and without. Exercise at the end: relabel a
+# transition yourself.
+
+# %%
+import csv
+import shutil
+
+import numpy as np
+
+from lessonkit import FULL, OUT, Checks, figure, pyplot, quote_between, try_exercise
+from tinyrl.agents import TD3Config
+from tinyrl.envs import make_env
+from tinyrl.evaluate import evaluate
+from tinyrl.her import HERBuffer
+from tinyrl.train import make_buffer, new_run, train
+
+checks = Checks("Lesson 10")
+env = make_env("FetchReach-v4")
+
+# %% [markdown]
+# ## 1. One real episode
+#
+# Observations are dicts: `observation` (10 numbers: gripper position and velocity, finger state),
+# `achieved_goal` (where the gripper is: the first 3 of them) and `desired_goal`. Run 50 steps of
+# uniformly random actions and look at the rewards.
+
+# %%
+obs, _ = env.reset(seed=3)
+actions_rng = np.random.default_rng(3)
+episode = []                                      # (obs, action, reward, next_obs, terminated, truncated)
+done = False
+while not done:
+    action = actions_rng.uniform(-1, 1, 4)
+    next_obs, reward, terminated, truncated, info = env.step(action)
+    episode.append((obs, action, reward, next_obs, terminated, truncated))
+    done = terminated or truncated
+    obs = next_obs
+achieved = np.array([episode[0][0]["achieved_goal"]] + [step[3]["achieved_goal"] for step in episode])   # (T + 1, 3)
+goal = episode[0][0]["desired_goal"]
+rewards = np.array([step[2] for step in episode])
+print(f"{len(episode)} steps; the goal is {np.round(goal, 3)}; the gripper ended at {np.round(achieved[-1], 3)}, "
+      f"{100 * np.linalg.norm(achieved[-1] - goal):.1f} cm away")
+print(f"rewards: {np.unique(rewards, return_counts=True)}")
+checks("the achieved goal is the gripper's position, the first 3 numbers of the observation",
+       all(np.allclose(step[3]["observation"][:3], step[3]["achieved_goal"]) for step in episode))
+checks("this random episode never reaches the goal: every reward is −1", np.all(rewards == -1.0))
+same = env.unwrapped.compute_reward(achieved[1:], np.tile(goal, (len(episode), 1)), None)
+checks("the environment's compute_reward(achieved goal after the step, goal) gives the same rewards",
+       np.array_equal(same, rewards))
+
+# %% [markdown]
+# ## 2. Relabelling, through the trainer's own buffer
+#
+# `tinyrl.train.make_buffer` builds a `HERBuffer` for a goal environment. With the "final" strategy
+# every relabelled transition gets g′ = the last achieved goal ag_T, and its reward is recomputed as
+# r′ = compute_reward(ag_{t+1}, g′). The sampling code, quoted from `tinyrl/her.py`:
+
+# %%
+quote_between(HERBuffer.sample, "# [9]", "if reward.shape")
+
+# %% [markdown]
+# We store the episode once and sample from it (inputs left unnormalised, so that the goals can be
+# read back; k = 10⁶ makes nearly every sampled transition a relabelled one).
+
+# %%
+final_buffer = make_buffer(TD3Config(her="final", her_k=1e6, normalize_obs=False, buffer_size=1000), env, seed=0)
+for step in episode:
+    final_buffer.add(*step)
+def draw(buffer, rounds):
+    """Sample 50 transitions (all the buffer holds) `rounds` times; -> one joined Batch of arrays."""
+    parts = [buffer.sample(50) for _ in range(rounds)]
+    return type(parts[0])(*(np.concatenate(field) for field in zip(*parts)))
+
+
+batch = draw(final_buffer, 10)
+batch_goal, batch_next_achieved = batch.obs[:, -3:], batch.next_obs[:, :3]    # g′ and ag_{t+1} (grip position)
+relabelled = np.all(np.isclose(batch_goal, achieved[-1], atol=1e-6), axis=1)
+recomputed = env.unwrapped.compute_reward(batch_next_achieved, batch_goal, None)
+print(f"{relabelled.mean():.1%} of sampled transitions carry g′ = ag_T; "
+      f"{np.mean(batch.reward[:, 0] == 0):.1%} of them now have reward 0")
+checks("with the 'final' strategy the sampled goals are the episode's last achieved goal", relabelled.mean() > 0.99)
+checks("each sampled reward is compute_reward(ag_{t+1}, g′): the reward agrees with its new goal",
+       np.array_equal(recomputed, batch.reward[:, 0]))
+checks("after relabelling the failed episode contains successes", np.any(batch.reward[:, 0] == 0))
+
+future = make_buffer(TD3Config(her="future", her_k=4, normalize_obs=False, buffer_size=1000), env, seed=0)
+for step in episode:
+    future.add(*step)
+many = draw(future, 400)
+kept = np.mean(np.all(np.isclose(many.obs[:, -3:], goal, atol=1e-6), axis=1))
+print(f"'future', k = 4: {1 - kept:.1%} relabelled (expected k/(k + 1) = 80 %), "
+      f"{np.mean(many.reward == 0):.1%} of all sampled rewards are 0")
+checks("with 'future' and k = 4, about 80 % of the sampled transitions are relabelled", 0.78 < 1 - kept < 0.82,
+       f"{1 - kept:.3f}")
+
+# %% [markdown]
+# ## 3. Training with and without HER
+#
+# TD3 through tinyrl's own trainer (`new_run` + `train`, the same code as `tinyrl train td3 --env
+# FetchReach-v4`), twice, identical but for `her`: 64-64 networks, batch 128, 500 random steps,
+# γ = 0.95, inputs normalised, 2,500 steps; every 500 steps 20 greedy evaluation episodes
+# (`--full`: the preset's 256-256 networks, batch 256 and 10,000 steps). The run folders, with their
+# CSV logs, go to the lesson's output folder.
+
+# %%
+STEPS = 10_000 if FULL else 2_500
+agent_settings = {} if FULL else dict(hidden=(64, 64), batch_size=128, start_steps=500)
+success = {}
+for her in ("future", "none"):
+    run_dir = OUT / "10_runs" / f"her-{her}"
+    shutil.rmtree(run_dir, ignore_errors=True)                  # a fresh run every time the lesson runs
+    new_run("td3", "FetchReach-v4", run_dir, seed=0, agent_overrides={**agent_settings, "her": her},
+            run_overrides=dict(steps=STEPS, eval_every=500, eval_episodes=20, log_every=500,
+                               checkpoint_every=10 ** 9))
+    train(run_dir, progress=False)
+    with open(run_dir / "progress.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["eval_success"] != ""]
+    success[her] = (np.array([int(r["step"]) for r in rows]), np.array([float(r["eval_success"]) for r in rows]))
+    with open(run_dir / "episodes.csv", newline="") as f:
+        reached = [float(r["success"]) for r in csv.DictReader(f)]
+    print(f"HER {her:6s}: greedy success " + ", ".join(f"{s}: {v:.2f}" for s, v in zip(*success[her]))
+          + f";  training episodes ending at the goal: {int(sum(reached))} of {len(reached)}")
+
+zero_action = evaluate(lambda o: np.zeros(4), env, episodes=20, seed=1_000_000).successes.mean()
+print(f"for scale: doing nothing (a zero action) succeeds in {zero_action:.2f} of those evaluation episodes")
+checks("with HER, TD3 reaches the goal in at least 80 % of the evaluation episodes", success["future"][1][-1] >= 0.8,
+       f"{success['future'][1][-1]:.2f}")
+checks("without HER, the same agent stalls: 10 % success or less, where it saw no success to learn from",
+       success["none"][1][-1] <= 0.1, f"{success['none'][1][-1]:.2f}")
+
+# %% [markdown]
+# ## 4. The pictures
+
+# %%
+plt = pyplot()
+fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.2))
+ax1.plot(achieved[:, 0], achieved[:, 1], "-", color="grey", lw=1)
+ax1.scatter(achieved[:, 0], achieved[:, 1], c=np.arange(len(achieved)), cmap="viridis", s=12, label="gripper, t = 0 … 50")
+ax1.plot(*goal[:2], "r*", ms=15, label="desired goal g (never reached)")
+ax1.plot(*achieved[-1, :2], "bX", ms=11, label="relabelled goal g′ = ag_T")
+ax1.add_patch(plt.Circle(goal[:2], 0.05, color="r", fill=False, ls="--"))
+ax1.add_patch(plt.Circle(achieved[-1, :2], 0.05, color="b", fill=False, ls="--"))
+ax1.set_aspect("equal")
+ax1.set_xlabel("x (m)")
+ax1.set_ylabel("y (m)")
+ax1.set_title("one random episode seen from above; circles: 5 cm", fontsize=9)
+ax1.legend(fontsize=7, loc="best")
+ax1.grid(alpha=0.3)
+for her, colour in (("future", "tab:blue"), ("none", "tab:red")):
+    ax2.plot(*success[her], "-o", color=colour, label="TD3 + HER ('future', k = 4)" if her == "future" else "TD3, plain replay")
+ax2.axhline(zero_action, color="grey", ls=":", label="zero action")
+ax2.set_xlabel("environment steps")
+ax2.set_ylabel("greedy success rate, 20 episodes")
+ax2.set_ylim(-0.05, 1.05)
+ax2.set_title("FetchReach-v4: the same agent with and without hindsight", fontsize=9)
+ax2.legend(fontsize=8)
+ax2.grid(alpha=0.3)
+fig.tight_layout()
+figure(fig, "10_her.png")
+
+# %% [markdown]
+# ## Exercise: relabel one transition
+#
+# Given one episode's achieved goals ag_0 … ag_T (shape (T + 1, 3)), a time t and the environment's
+# `compute_reward`, return the "final" strategy's g′ and r′ for the transition (s_t, a_t, s_{t+1}).
+# Mind which achieved goal the reward belongs to: the one *after* the step. The checker compares with
+# the buffer's rule for every t of the episode above.
+
+# %%
+def relabel_final(achieved_goals, t, compute_reward):
+    new_goal = achieved_goals[-1]
+    reward = compute_reward(achieved_goals[t + 1][None], new_goal[None], None)[0]
+    return new_goal, float(reward)
+
+
+def relabel_final_off_by_one(achieved_goals, t, compute_reward):   # scores the state *before* the step
+    new_goal = achieved_goals[-1]
+    return new_goal, float(compute_reward(achieved_goals[t][None], new_goal[None], None)[0])
+
+
+def check_relabel_final(fn):
+    T = len(achieved) - 1
+    for t in range(T):
+        new_goal, reward = fn(achieved, t, env.unwrapped.compute_reward)
+        expected = -1.0 if np.linalg.norm(achieved[t + 1] - achieved[-1]) > 0.05 else 0.0
+        if not np.allclose(new_goal, achieved[-1]):
+            return f"t = {t}: g′ = {np.round(new_goal, 3)}, expected ag_T = {np.round(achieved[-1], 3)}"
+        if reward != expected:
+            return f"t = {t}: r′ = {reward}, expected {expected} (the gripper after step t is what counts)"
+    return None
+
+
+try_exercise(checks, "the 'final' relabelling", check_relabel_final, relabel_final, relabel_final_off_by_one)
+
+# %%
+checks.verdict()

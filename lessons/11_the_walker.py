@@ -1,0 +1,205 @@
+# %% [markdown]
+# # Lesson 11 — the walker: load it, evaluate it, watch it walk
+#
+#     python lessons/11_the_walker.py            (about 20 seconds; --full: all 100 evaluation episodes)
+#
+# BipedalWalker-v3 (Box2D): a two-legged robot, 24 observations (hull angle and speed, joint angles
+# and speeds, leg contacts, 10 lidar readings), 4 motor torques. It earns about 300 for walking to the
+# far end of the terrain in its 1,600-step limit, loses the torque it spends, and gets −100 when its
+# hull touches the ground. tinyrl ships a TD3 policy that walks: `results/td3-BipedalWalker-v3/`.
+#
+# This lesson loads that policy as a plain function, re-evaluates it on the README's episodes,
+# renders it to a GIF and a frame strip without a display (`tinyrl.record`), and shows the command
+# that trains it from scratch with the learning curve it should draw. Exercise at the end: how sure we
+# are of the mean — a 95 % confidence interval.
+
+# %%
+import csv
+import json
+
+import numpy as np
+
+from lessonkit import FULL, OUT, REPO, Checks, figure, pyplot, quote, try_exercise
+from tinyrl import load_policy
+from tinyrl.envs import make_env
+from tinyrl.evaluate import evaluate
+from tinyrl.presets import preset
+from tinyrl.record import record
+
+checks = Checks("Lesson 11")
+RESULTS = REPO / "results" / "td3-BipedalWalker-v3"
+
+# %% [markdown]
+# ## 1. The policy as a plain function
+#
+# `tinyrl.load_policy` needs no training code: it rebuilds the actor from `policy.npz` and returns
+# obs → action in the environment's units. What the file records about itself:
+
+# %%
+policy = load_policy(RESULTS)
+meta = policy.meta
+print(f"algorithm {meta['algo']}, environment {meta['env']}, actor sizes {meta['sizes']}, head '{meta.get('head', 'tanh')}', "
+      f"saved at step {meta.get('step')}")
+quote(type(policy).__call__)
+env = make_env("BipedalWalker-v3")
+obs, _ = env.reset(seed=100)
+action = policy(obs)
+print(f"one observation (24 numbers) -> action {np.round(action, 3)}")
+checks("the policy maps a 24-number observation to 4 torques within the action bounds",
+       obs.shape == (24,) and action.shape == (4,) and np.all(np.abs(action) <= 1.0))
+
+# %% [markdown]
+# ## 2. Evaluate it as the README does
+#
+# Greedy (no noise), episode i reset with seed 100 + i, the environment's own return. The README's
+# figure, 319.0 ± 14.6, is over 100 such episodes; `eval.json` beside the policy holds each return.
+# We re-run the first few (`--full`: all 100) and compare them one by one.
+
+# %%
+committed = json.loads((RESULTS / "eval.json").read_text())
+episodes = 100 if FULL else 5
+result = evaluate(policy, make_env("BipedalWalker-v3"), episodes=episodes, seed=committed["seed"])
+print("returns now:        ", np.round(result.returns, 3))
+print("returns in the file:", np.round(committed["returns"][:episodes], 3))
+matches = np.isclose(result.returns, committed["returns"][:episodes], atol=1e-3)
+checks("on a fresh environment the policy scores what eval.json recorded, episode by episode",
+       matches.mean() >= 0.95, f"{matches.sum()} of {episodes} to 3 decimals")
+checks("it walks: at least 95 % of these episodes return more than 300 (the README: 99 of 100)",
+       np.mean(result.returns > 300) >= 0.95, f"{np.sum(result.returns > 300)} of {episodes}, min {result.returns.min():.1f}")
+
+# %% [markdown]
+# *Fresh* matters. BipedalWalker keeps one Box2D world for its whole life and rebuilds the walker and
+# terrain in it at each reset; what the world did before leaves traces in its internal bookkeeping, and
+# a chaotic 1,600-step walk magnifies them. The same evaluation on the environment we already reset
+# once above:
+
+# %%
+used = evaluate(policy, env, episodes=5, seed=committed["seed"]).returns
+print("returns, env reset once before:", np.round(used, 3))
+checks("on an environment with a history, the same seeds can give other returns (still all above 300)",
+       not np.allclose(used, result.returns[:5], atol=1e-3) and np.all(used > 300))
+
+random_rng = np.random.default_rng(0)
+random_returns = evaluate(lambda o: random_rng.uniform(-1, 1, 4), make_env("BipedalWalker-v3"), episodes=5, seed=committed["seed"]).returns
+print(f"for scale, uniformly random torques: {np.round(random_returns, 1)}")
+checks("random torques score below 0",
+       np.all(random_returns < 0), f"max {random_returns.max():.1f}")
+
+# %% [markdown]
+# ## 3. Watch it walk
+#
+# `tinyrl.record` makes the environment with `render_mode="rgb_array"` (Box2D draws without a
+# display) and writes a GIF of every kept frame, or a PNG strip of 8 evenly spaced ones. The same
+# from the shell: `tinyrl record results/td3-BipedalWalker-v3 --out walker.gif`.
+
+# %%
+steps_shown = 1600 if FULL else 240           # full: the whole episode (it ends when the walker arrives)
+walk_env = make_env("BipedalWalker-v3")
+obs, _ = walk_env.reset(seed=100)
+start_x, steps_run, done = walk_env.unwrapped.hull.position[0], 0, False
+while not done and steps_run < steps_shown:
+    obs, _, terminated, truncated, _ = walk_env.step(policy(obs))
+    steps_run, done = steps_run + 1, terminated or truncated
+walked = walk_env.unwrapped.hull.position[0] - start_x
+print(f"in {steps_run} steps the hull moved {walked:.1f} m forward")
+checks("in the recorded stretch the walker moves forward, over 10 m", walked > 10, f"{walked:.1f} m")
+
+gif = record(policy, OUT / "11_walker.gif", seed=100, max_steps=steps_shown, every=2, scale=0.5)
+strip = record(policy, OUT / "11_walker_strip.png", seed=100, max_steps=steps_shown, scale=0.4)
+from PIL import Image  # noqa: E402  (Pillow comes with matplotlib)
+
+with Image.open(gif) as im:
+    n_frames, size = im.n_frames, im.size
+print(f"GIF: {n_frames} frames of {size[0]}×{size[1]} px, real time at 50 fps / 2;  strip: {strip.name}")
+checks("the GIF holds the first frame and one for every second step after it", n_frames == steps_run // 2 + 1,
+       f"{n_frames} frames for {steps_run} steps")
+
+# %% [markdown]
+# ## 4. Training it from scratch, and the curve to expect
+#
+# The committed run's `config.json` holds every setting it used; the command below is built from it.
+# The preset (`tinyrl/presets.py`) supplies the hyperparameters, so the command is short.
+
+# %%
+config = json.loads((RESULTS / "config.json").read_text())
+run = config["run"]
+command = f"tinyrl train {run['algo']} --env {run['env']} --seed {run['seed']} --steps {run['steps']}"
+print(command)
+with open(RESULTS / "progress.csv", newline="") as f:
+    minutes = float(list(csv.DictReader(f))[-1]["wall_s"]) / 60
+print(f"(the committed run took {minutes:.0f} minutes on one core: progress.csv's last wall_s)")
+tuned = preset(run["algo"], run["env"])["agent"]
+same = all(config["agent"][k] == (list(v) if isinstance(v, tuple) else v) for k, v in tuned.items())
+checks("the preset holds the same hyperparameters the committed run used, so the command reproduces them",
+       same and config["preset"])
+
+with open(RESULTS / "progress.csv", newline="") as f:
+    rows = [r for r in csv.DictReader(f) if r["eval_mean"] != ""]
+steps = np.array([int(r["step"]) for r in rows])
+evals = np.array([float(r["eval_mean"]) for r in rows])
+first_300 = int(steps[np.argmax(evals >= 300)])
+after = evals[steps > first_300]
+dip_step = int(steps[steps > first_300][np.argmin(after)])
+last = evals[-13:]
+print(f"first 10-episode evaluation ≥ 300 at step {first_300:,}; the worst after that {after.min():.1f} at step {dip_step:,}; "
+      f"{np.sum(last >= 300)} of the last 13 evaluations ≥ 300")
+checks("the curve: every evaluation is below 0 for the first 60k steps",
+       np.all(evals[steps <= 60_000] < 0))
+checks("it first passes 300 at about 200k steps", 150_000 <= first_300 <= 250_000, f"{first_300:,}")
+checks("after that it can still collapse for one evaluation (to below 0) and recover",
+       after.min() < 0 and evals[steps > dip_step][0] > 300, f"{after.min():.1f} at {dip_step:,}")
+checks("and in the end it scores 300 or more in most evaluations (11 of the last 13)", np.sum(last >= 300) >= 11)
+
+plt = pyplot()
+fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 5.8), gridspec_kw={"height_ratios": [0.7, 1.6]})
+ax1.imshow(np.asarray(Image.open(strip)))
+ax1.set_axis_off()
+ax1.set_title(f"the committed TD3 policy, {steps_run} steps of episode seed 100 (8 frames)", fontsize=9)
+ax2.plot(steps, evals, "-o", ms=3, label="greedy evaluation, 10 episodes (progress.csv)")
+ax2.axhline(300, color="tab:green", ls="--", lw=1, label="300: walks to the end")
+ax2.annotate("one collapse, then recovery", (dip_step, after.min()), (dip_step - 250_000, -40), fontsize=8,
+             arrowprops=dict(arrowstyle="->"))
+ax2.set_xlabel("environment steps")
+ax2.set_ylabel("return")
+ax2.set_title(command, fontsize=9, family="monospace")
+ax2.legend(fontsize=8, loc="lower right")
+ax2.grid(alpha=0.3)
+fig.tight_layout()
+figure(fig, "11_walker.png")
+
+# %% [markdown]
+# ## Exercise: how sure is "319"?
+#
+# A mean over n episodes is itself a random number. Its standard error is s/√n (s: the sample
+# standard deviation, with n − 1), and mean ± 1.96 s/√n is a 95 % confidence interval for it (the
+# normal approximation; `tinyrl plot` draws the same band over several runs). Write
+# `mean_ci95(returns)` -> (mean, half-width).
+# The checker uses the committed 100 returns and a case with a known answer.
+
+# %%
+def mean_ci95(returns):
+    returns = np.asarray(returns, float)
+    return returns.mean(), 1.96 * returns.std(ddof=1) / np.sqrt(len(returns))
+
+
+def mean_pm_std(returns):                              # the spread of one episode, not of the mean
+    returns = np.asarray(returns, float)
+    return returns.mean(), 1.96 * returns.std(ddof=1)
+
+
+def check_mean_ci95(fn):
+    mean, half = fn([1.0, 2.0, 3.0, 4.0])             # s = 1.29099, n = 4: half-width 1.96 · 1.29099 / 2
+    if not (np.isclose(mean, 2.5) and np.isclose(half, 1.96 * np.std([1, 2, 3, 4], ddof=1) / 2)):
+        return f"for [1, 2, 3, 4] got {mean:.4f} ± {half:.4f}, expected 2.5000 ± 1.2652"
+    mean, half = fn(committed["returns"])
+    if not 1.0 < half < 4.0:
+        return f"the 100 committed returns give ± {half:.2f}; the standard error of their mean is near 1.5"
+    return None
+
+
+try_exercise(checks, "the 95 % confidence interval", check_mean_ci95, mean_ci95, mean_pm_std)
+m, h = mean_ci95(committed["returns"])
+print(f"the committed policy: {m:.1f} ± {h:.1f} (95 % interval of the mean over {len(committed['returns'])} episodes)")
+
+# %%
+checks.verdict()

@@ -1,0 +1,118 @@
+"""What every lesson shares: quick or full mode, where figures go, checks with a verdict, quoting code
+from its file, and the exercise checker. Nothing of reinforcement learning lives here: the lessons use
+tinyrl's own modules for that.
+
+    from lessonkit import FULL, Checks, figure, quote, try_exercise
+
+Quick mode is the default (each lesson runs in about a minute or less on one core); ``--full`` on the
+command line, or the environment variable ``TINYRL_LESSON_FULL=1`` in a notebook, selects the real run.
+Figures are written to ``lessons/out/`` (git-ignored), or to ``$TINYRL_LESSON_OUT`` when it is set (the
+tests use a temporary folder).
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import sys
+from pathlib import Path
+
+FULL = "--full" in sys.argv[1:] or os.environ.get("TINYRL_LESSON_FULL", "") not in ("", "0")
+OUT = Path(os.environ.get("TINYRL_LESSON_OUT") or Path(__file__).resolve().parent / "out")
+REPO = Path(__file__).resolve().parent.parent
+
+
+class LessonCheckFailed(AssertionError):
+    """A claim the lesson makes did not hold: the message names the claim and the measured value."""
+
+
+class Checks:
+    """Each claim of a lesson, checked where it is made; ``verdict()`` ends the lesson.
+
+        checks = Checks("Lesson 1")
+        checks("the analytic gradient matches finite differences", err < 1e-6, f"error {err:.1e}")
+        checks.verdict()
+    """
+
+    def __init__(self, lesson: str) -> None:
+        self.lesson, self.passed = lesson, []
+
+    def __call__(self, claim: str, ok, measured: str = "") -> None:
+        detail = f"  ({measured})" if measured else ""
+        if not bool(ok):
+            print(f"  ✘ {claim}{detail}")
+            raise LessonCheckFailed(f"{self.lesson}: this claim did not hold: {claim}{detail}")
+        self.passed.append(claim)
+        print(f"  ✔ {claim}{detail}")
+
+    def verdict(self) -> None:
+        print(f"\nVERDICT: {self.lesson}: all {len(self.passed)} checks passed.")
+
+
+def quote(obj, lines: tuple[int, int] | None = None) -> str:
+    """Print the source of a tinyrl function, class or module, read from its file (so it cannot drift),
+    with the file and line it starts at. ``lines`` = (first, last), 1-based within that source, prints
+    only part of it."""
+    source, start = inspect.getsourcelines(obj)
+    path = Path(inspect.getsourcefile(obj)).resolve()
+    try:
+        where = path.relative_to(REPO)
+    except ValueError:
+        where = path
+    if lines is not None:
+        first, last = lines
+        source, start = source[first - 1:last], start + first - 1
+    text = "".join(source)
+    print(f"--- {where}, line {start} ---")
+    print(text.rstrip("\n"))
+    print("---")
+    return text
+
+
+def quote_between(obj, start: str, stop: str | None = None) -> str:
+    """Print the lines of ``obj``'s source from the first line containing ``start`` up to (not including)
+    the next line containing ``stop`` (to the end if None): e.g. one pseudocode tag's block,
+    ``quote_between(TD3.update, "# [13]", "# [14]")``. Found by text, so it follows the file."""
+    source, _ = inspect.getsourcelines(obj)
+    first = next((i for i, line in enumerate(source) if start in line), None)
+    if first is None:
+        raise ValueError(f"'{start}' does not occur in the source of {obj.__qualname__}")
+    last = len(source)
+    if stop is not None:
+        last = next((i for i in range(first + 1, len(source)) if stop in source[i]), len(source))
+    return quote(obj, lines=(first + 1, last))
+
+
+def figure(fig, name: str) -> Path:
+    """Save a matplotlib figure as OUT/name (PNG), close it, print where it went."""
+    import matplotlib.pyplot as plt
+
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / name
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"[figure] {name} written to the lesson output folder")
+    return path
+
+
+def pyplot():
+    """matplotlib.pyplot, drawing off-screen when run as a script (figures are saved, not shown)."""
+    import matplotlib
+
+    if "ipykernel" not in sys.modules:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def try_exercise(checks: Checks, name: str, checker, answer, wrong_answer) -> None:
+    """Run the checker on the learner's answer (it must pass) and on a known-wrong answer (the checker
+    must catch it). A checker returns None when the answer is right, or a message saying what is wrong."""
+    print(f"Exercise: {name}")
+    problem = checker(answer)
+    print(f"  your answer: {'correct' if problem is None else 'NOT YET: ' + problem}")
+    checks(f"the exercise answer for {name} passes its checker", problem is None, problem or "")
+    caught = checker(wrong_answer)
+    print(f"  a known-wrong answer: {'accepted (the checker is too weak!)' if caught is None else 'caught: ' + caught}")
+    checks(f"the checker for {name} catches a wrong answer", caught is not None)
