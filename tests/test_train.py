@@ -112,17 +112,19 @@ def test_interrupt_saves_a_good_checkpoint_and_resume_works(tmp_path):
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")     # the overflow is the point
 def test_divergence_stops_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
-    """An absurd critic learning rate makes Q overflow: exit code 3, a message naming the loss, and
-    the checkpoint written before the blow-up still loads."""
+    """An absurd critic learning rate makes Q overflow: exit code 3, a message naming what diverged, and
+    the checkpoint written before the blow-up still loads. The first gradient step (step 300) leaves
+    weights near 1e30, finite but useless: the checkpoint of step 300 is refused too (its critics'
+    outputs overflow), so the one kept is step 200's."""
     code = main(["train", "td3", "--env", "Pendulum-v1", "--out", str(tmp_path / "run"), "--steps", "5000",
                  "--no-progress", "--set", "critic_lr=1e30", "--set", "actor_lr=1e30", "--set", "start_steps=300",
-                 "--set", "hidden=[16,16]", "--checkpoint-every", "300"])
+                 "--set", "hidden=[16,16]", "--checkpoint-every", "100"])
     err = capsys.readouterr().err
     assert code == 3, err
-    assert "non-finite" in err or "critic_loss became" in err or "holds NaN/inf" in err
+    assert "non-finite" in err or "critic_loss became" in err or "NaN/inf" in err
     assert "last good checkpoint" in err
     arrays, state = load_npz(tmp_path / "run" / "checkpoint.npz")
-    assert state["step"] == 300 and all(np.all(np.isfinite(v)) for k, v in arrays.items() if k.startswith("nets/"))
+    assert state["step"] == 200 and all(np.all(np.isfinite(v)) for k, v in arrays.items() if k.startswith("nets/"))
 
 
 def test_corrupt_or_missing_checkpoint_is_a_clear_error(tmp_path, capsys):
@@ -142,7 +144,7 @@ def test_atomic_save_leaves_the_old_file_when_a_write_fails(tmp_path, monkeypatc
 
     def boom(*a, **k):
         raise OSError("disk full")
-    monkeypatch.setattr(np, "savez", boom)
+    monkeypatch.setattr(np.lib.format, "write_array", boom)
     with pytest.raises(OSError):
         save_npz(path, {"x": np.arange(5)}, {"step": 2})
     arrays, meta = load_npz(path)
@@ -187,20 +189,90 @@ def test_eval_cli_prints_and_writes_json(tmp_path, capsys):
 
 
 def test_plot_one_and_several_runs(tmp_path):
-    from tinyrl.plot import mean_band, plot_runs
-    for i, vals in enumerate(([1, 2, 3], [3, 4, 5])):
-        d = tmp_path / f"r{i}"
+    """The plot draws the data: read back from the figure, one run is exactly its points (and its ± std
+    band), several runs are each a thin line plus their mean and a band of mean ± 1.96 SE (numbers
+    written out here, not taken from tinyrl.plot); and the saved PNG shows each curve where the figure
+    put it, in its colour."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgb
+    from matplotlib.image import imread
+
+    from tinyrl.plot import draw_runs, mean_band, plot_runs, read_curve
+
+    def write_run(name, header, rows):
+        d = tmp_path / name
         d.mkdir()
-        with open(d / "progress.csv", "w") as f:
-            f.write("step,eval_mean\n" + "".join(f"{(j + 1) * 10},{v}\n" for j, v in enumerate(vals)))
-    assert plot_runs([tmp_path / "r0"], tmp_path / "one.png").stat().st_size > 1000
-    assert plot_runs([tmp_path / "r0", tmp_path / "r1"], tmp_path / "two.png").stat().st_size > 1000
-    from tinyrl.plot import read_curve
-    grid, mean, half = mean_band([read_curve(tmp_path / "r0"), read_curve(tmp_path / "r1")])
+        (d / "progress.csv").write_text(header + "\n" + "".join(",".join(map(str, r)) + "\n" for r in rows))
+        return d
+
+    r0 = write_run("r0", "step,eval_mean", [(10, 1), (20, 2), (30, 3)])
+    r1 = write_run("r1", "step,eval_mean", [(10, 3), (20, 4), (30, 5)])
+    r_std = write_run("r_std", "step,eval_mean,eval_std", [(10, 1, 0.5), (20, 2, 0.25), (30, 3, 1.0)])
+
+    def band_edges(collection, xs):
+        """(lower, upper) of a fill_between band at each x, from its polygon's vertices."""
+        v = collection.get_paths()[0].vertices
+        return (np.array([v[v[:, 0] == x, 1].min() for x in xs]), np.array([v[v[:, 0] == x, 1].max() for x in xs]))
+
+    # one run: one line through exactly its points; no band without eval_std
+    fig = draw_runs([r0])
+    assert len(fig.axes[0].lines) == 1, "one run: expected exactly one line"
+    line = fig.axes[0].lines[0]
+    np.testing.assert_array_equal(line.get_xdata(), [10, 20, 30])
+    np.testing.assert_array_equal(line.get_ydata(), [1, 2, 3])
+    assert not fig.axes[0].collections
+    plt.close(fig)
+    # one run with eval_std: the band is eval_mean ± eval_std
+    fig = draw_runs([r_std])
+    assert len(fig.axes[0].collections) == 1, "one run with eval_std: expected its ± std band"
+    lower, upper = band_edges(fig.axes[0].collections[0], [10, 20, 30])
+    np.testing.assert_allclose(lower, [0.5, 1.75, 2.0])
+    np.testing.assert_allclose(upper, [1.5, 2.25, 4.0])
+    plt.close(fig)
+    # two runs: each as a thin line, the mean [2, 3, 4] thick, the band mean ± 1.96 · std([1, 3]) / √2
+    fig = draw_runs([r0, r1])
+    assert len(fig.axes[0].lines) == 3, "two runs: expected a thin line each and their mean"
+    thin0, thin1, mean_line = fig.axes[0].lines
+    np.testing.assert_array_equal(thin0.get_ydata(), [1, 2, 3])
+    np.testing.assert_array_equal(thin1.get_ydata(), [3, 4, 5])
+    np.testing.assert_array_equal(mean_line.get_xdata(), [10, 20, 30])
+    np.testing.assert_allclose(mean_line.get_ydata(), [2, 3, 4])
+    assert mean_line.get_linewidth() > thin0.get_linewidth()
+    half = 1.96 * np.std([1, 3], ddof=1) / np.sqrt(2)                                 # = 1.96
+    lower, upper = band_edges(fig.axes[0].collections[0], [10, 20, 30])
+    np.testing.assert_allclose(lower, np.array([2, 3, 4]) - half)
+    np.testing.assert_allclose(upper, np.array([2, 3, 4]) + half)
+    plt.close(fig)
+    grid, mean, half_width = mean_band([read_curve(r0), read_curve(r1)])
     np.testing.assert_allclose(mean, [2, 3, 4])
-    np.testing.assert_allclose(half, 1.96 * np.std([1, 3], ddof=1) / np.sqrt(2))     # = 1.96
+    np.testing.assert_allclose(half_width, half)
+
+    # the PNG that plot_runs writes: the pixel where the figure maps a data point has the curve's colour
+    def pixel_colours(runs, png, points):
+        fig = draw_runs(runs)                  # the same figure plot_runs saves: find where points land
+        fig.canvas.draw()
+        xy = fig.axes[0].transData.transform(points)
+        plt.close(fig)
+        image = imread(plot_runs(runs, png))[:, :, :3]                            # (H, W, RGB) in [0, 1]
+        height = image.shape[0]
+        # the 3×3 pixels around each point (display y runs upwards, image rows downwards)
+        return [image[int(round(height - y)) - 1:int(round(height - y)) + 2, int(round(x)) - 1:int(round(x)) + 2]
+                for x, y in xy]
+
+    def has_colour(patch, rgb, tol=0.08):
+        return bool(np.any(np.all(np.abs(patch - np.array(rgb)) < tol, axis=-1)))
+
+    blue = to_rgb("tab:blue")
+    on_line, off_line = pixel_colours([r0], tmp_path / "one.png", [(20, 2), (20, 2.9)])
+    assert has_colour(on_line, blue), "one.png: the run's line is not where its point (20, 2) is"
+    assert np.all(off_line > 0.8), "one.png: something is drawn at (20, 2.9), away from the line"
+    on_mean, in_band = pixel_colours([r0, r1], tmp_path / "two.png", [(20, 3), (17, 4.3)])
+    assert has_colour(on_mean, blue), "two.png: the mean line is not at (20, 3)"
+    band_rgb = 1 - 0.25 * (1 - np.array(blue))                 # tab:blue at alpha 0.25 over white
+    assert has_colour(in_band, band_rgb, tol=0.05), "two.png: (17, 4.3) should be inside the 95 % band"
+
     with pytest.raises(TinyRLError, match="no column"):
-        plot_runs([tmp_path / "r0"], tmp_path / "x.png", metric="nope")
+        plot_runs([r0], tmp_path / "x.png", metric="nope")
 
 
 def test_gradcheck_command(capsys):

@@ -1,4 +1,4 @@
-"""tinyrl: DDPG and TD3 for continuous control, written from scratch in NumPy.
+"""tinyrl: DDPG, TD3 and SAC for continuous control (and HER for goal tasks), written from scratch in NumPy.
 
 Where each idea lives:
     tinyrl.nn          layers with hand-written backward passes, MLP, target-network updates
@@ -6,8 +6,9 @@ Where each idea lives:
     tinyrl.optim       Adam and SGD
     tinyrl.gradcheck   finite-difference gradient checks
     tinyrl.noise       Gaussian and Ornstein–Uhlenbeck exploration noise, decay schedules
-    tinyrl.buffers     the replay buffer
-    tinyrl.agents      ddpg.py and td3.py, each mirroring its paper's pseudocode
+    tinyrl.buffers     the replay buffer (and the contract every buffer keeps)
+    tinyrl.her         Hindsight Experience Replay: the episode buffer for goal environments
+    tinyrl.agents      ddpg.py, td3.py and sac.py, each mirroring its paper's pseudocode
     tinyrl.envs        making environments, action rescaling, the env runner
     tinyrl.train       the training loop, evaluation, logging, checkpoints, resume
     tinyrl.policy      load_policy: a trained policy as a plain function
@@ -15,6 +16,13 @@ Where each idea lives:
 
 __version__ = "0.1.0"
 
-from .policy import load_policy  # noqa: E402
-
 __all__ = ["load_policy", "__version__"]
+
+
+def __getattr__(name: str):
+    """``tinyrl.load_policy``, imported on first use: importing tinyrl (as the ``tinyrl`` command does)
+    must not import NumPy, so that the command can choose its BLAS threads before NumPy starts."""
+    if name == "load_policy":
+        from .policy import load_policy
+        return load_policy
+    raise AttributeError(f"module 'tinyrl' has no attribute '{name}'")

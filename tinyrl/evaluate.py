@@ -7,6 +7,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .errors import DivergedError, TinyRLError
+
 
 class Evaluation(NamedTuple):
     """returns (episodes,); successes (episodes,) of 0/1 — ``info["is_success"]`` at each episode's last
@@ -20,17 +22,25 @@ def evaluate(policy, env, episodes: int, seed: int) -> Evaluation:
     """Run ``episodes`` episodes with env.reset(seed=seed + i) and record their returns (and successes).
 
     ``policy`` maps one observation (a goal environment's dict as it comes) to an action in the
-    environment's units.
+    environment's units. A policy that outputs NaN/inf, or an episode whose return is not finite, is a
+    DivergedError: a number computed from it would mean nothing.
     """
+    if episodes < 1 or seed < 0:
+        raise TinyRLError(f"evaluation needs episodes ≥ 1 and a seed ≥ 0, got {episodes} episodes, seed {seed}")
     returns, successes = np.zeros(episodes), np.zeros(episodes)
     has_success = False
     for i in range(episodes):
         obs, _ = env.reset(seed=seed + i)
         done, total, info = False, 0.0, {}
         while not done:
-            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            action = policy(obs)
+            if not np.all(np.isfinite(action)):
+                raise DivergedError(f"the policy's action is {action} (not finite) in evaluation episode {i}")
+            obs, reward, terminated, truncated, info = env.step(action)
             total += float(reward)
             done = terminated or truncated
+        if not np.isfinite(total):
+            raise DivergedError(f"evaluation episode {i} returned {total}")
         returns[i] = total
         if "is_success" in info:       # goal tasks: did the last state reach the goal?
             has_success = True

@@ -97,6 +97,12 @@ class Adam:
         return state
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        """Copy m, v (each shaped as its parameter: no broadcasting) and t in place."""
+        for k, p in self.params.items():
+            for name in (f"m.{k}", f"v.{k}"):
+                if np.shape(state[name]) != p.shape:
+                    raise ValueError(f"Adam state '{name}' has shape {np.shape(state[name])}, the parameter "
+                                     f"has {p.shape}")
         self.t = int(state["t"])
         for k in self.params:
             self.m[k][...] = state[f"m.{k}"]

@@ -20,19 +20,37 @@ if TYPE_CHECKING:
 
 
 def read_curve(run_dir: str | os.PathLike, metric: str = "eval_mean") -> tuple[np.ndarray, np.ndarray]:
-    """(steps, values) of one progress.csv column, skipping rows where it is empty."""
+    """(steps, values) of one progress.csv column, skipping rows where it is empty, and rows that are not
+    whole numbers (the last row of a run killed while writing it: a partial line)."""
     path = Path(run_dir) / "progress.csv"
     if not path.is_file():
         raise TinyRLError(f"{run_dir} has no progress.csv: is it a run folder?")
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        if metric not in (reader.fieldnames or []):
+    try:
+        with open(path, newline="") as f:
+            lines = f.read().splitlines(keepends=True)
+        if lines and not lines[-1].endswith("\n"):
+            lines.pop()                                   # cut short by a kill: any value in it may be too
+        reader = csv.DictReader(lines)
+        if metric not in (reader.fieldnames or []) or "step" not in reader.fieldnames:
             raise TinyRLError(f"progress.csv has no column '{metric}'; columns: {reader.fieldnames}")
-        pts = [(int(r["step"]), float(r[metric])) for r in reader if r[metric] != ""]
+        pts = [p for p in (_point(r, metric) for r in reader) if p is not None]
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise TinyRLError(f"{path} is not a CSV file tinyrl can read ({e})") from None
     if not pts:
         raise TinyRLError(f"{path} has no '{metric}' values yet")
     steps, values = zip(*pts)
     return np.array(steps), np.array(values)
+
+
+def _point(row: dict, metric: str) -> tuple[int, float] | None:
+    """(step, value) of a progress.csv row, or None when the row is short, or either is not a finite number."""
+    if None in row.values() or None in row:            # fewer or more fields than the header
+        return None
+    try:
+        step, value = int(row["step"]), float(row[metric])
+    except (TypeError, ValueError):         # a cut-short row gives None (missing) or half a number
+        return None
+    return (step, value) if np.isfinite(value) else None
 
 
 def _has_column(run_dir: str | os.PathLike, name: str) -> bool:
@@ -98,10 +116,16 @@ def plot_runs(runs: Sequence[str | os.PathLike], out: str | os.PathLike, metric:
         if len(runs) != 1:
             raise TinyRLError("a sweep folder is plotted on its own: tinyrl plot SWEEP_DIR")
         return plot_sweep(runs[0], out, metric=metric, title=title)[0]
-    fig = draw_runs(runs, metric, title)
     out = Path(out)
-    fig.savefig(out)
-    plt.close(fig)
+    if not out.parent.is_dir():
+        raise TinyRLError(f"cannot write {out}: the folder {out.parent} does not exist")
+    fig = draw_runs(runs, metric, title)
+    try:
+        fig.savefig(out)
+    except ValueError as e:                 # an extension matplotlib cannot write, e.g. curve.xyz
+        raise TinyRLError(f"cannot write {out}: {e}") from None
+    finally:
+        plt.close(fig)
     return out
 
 
@@ -144,6 +168,8 @@ def draw_sweep(sweep_dir: str | os.PathLike, metric: str = "eval_mean", baseline
 
     sweep_dir = Path(sweep_dir)
     spec = load_sweep(sweep_dir)
+    baseline_path = Path(baseline) if baseline else sweep_dir / "baseline.json"
+    base = read_baseline(baseline_path) if baseline or baseline_path.is_file() else None
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=120)
     drawn = 0
@@ -170,9 +196,7 @@ def draw_sweep(sweep_dir: str | os.PathLike, metric: str = "eval_mean", baseline
     if not drawn:
         plt.close(fig)
         raise TinyRLError(f"no run of {sweep_dir} has a '{metric}' value yet")
-    baseline_path = Path(baseline) if baseline else sweep_dir / "baseline.json"
-    if baseline or baseline_path.is_file():
-        base = read_baseline(baseline_path)
+    if base is not None:
         ax.axhline(base["mean"], color="0.3", ls="--", lw=1.2, label=f"uniform random policy: {base['mean']:.1f}")
     if threshold is not None:
         ax.axhline(threshold, color="0.5", ls=":", lw=1.2, label=f"threshold {threshold:g}")

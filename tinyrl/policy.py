@@ -130,14 +130,24 @@ def load_policy(path: str | os.PathLike) -> Policy:
     head = meta.get("head", "tanh")
     if head not in HEADS:
         raise TinyRLError(f"{path}: unknown policy head '{head}'; this tinyrl knows {sorted(HEADS)}")
-    actor = MLP(meta["sizes"], output_activation="tanh" if head == "tanh" else None, norm=meta["norm"])
+    for key, value in arrays.items():
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            raise TinyRLError(f"the policy file {path} holds NaN/inf in '{key}': it comes from a run that "
+                              "diverged; use an earlier snapshot or best_policy.npz")
     try:
+        actor = MLP(meta["sizes"], output_activation="tanh" if head == "tanh" else None, norm=meta["norm"])
         actor.load_state_dict({k[len("actor/"):]: v for k, v in arrays.items() if k.startswith("actor/")})
         normalizer = None
         if meta.get("normalized"):
             normalizer = Normalizer(meta["sizes"][0])
             normalizer.load_state_dict({k[len("normalizer/"):]: v for k, v in arrays.items()
                                         if k.startswith("normalizer/")})
-    except (KeyError, ValueError) as e:
+        policy = Policy(actor, meta, normalizer)
+        out = policy.act_dim * (2 if head == "squashed_gaussian" else 1)
+        if actor.sizes[-1] != out or len(meta["action_low"]) != policy.act_dim \
+                or len(meta["action_high"]) != policy.act_dim:
+            raise ValueError(f"the actor outputs {actor.sizes[-1]} numbers, the action bounds have "
+                             f"{len(meta['action_low'])} and {len(meta['action_high'])}, for {policy.act_dim} actions")
+    except (KeyError, ValueError, TypeError, IndexError) as e:
         raise TinyRLError(f"the policy file {path} does not match its own description ({e})") from None
-    return Policy(actor, meta, normalizer)
+    return policy

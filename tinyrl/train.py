@@ -12,28 +12,47 @@ A run folder holds:
                      random-generator states, counters); rewritten atomically every checkpoint_every steps
     policy.npz       the latest policy (written at every evaluation and at the end)
     best_policy.npz  the policy with the best evaluation mean so far
+
+Runs that survive anything:
+  • Every setting is checked (type and range: ``RunConfig.VALID`` and the agent config's ``VALID``) when
+    the run is made, before its folder exists.
+  • Every file a run rewrites is written atomically (``tinyrl.checkpoint.atomic_write``), and nothing
+    non-finite is ever written: before a checkpoint or a policy is saved its arrays are checked, and its
+    networks are run on stored data (``_probe``); a run that diverged keeps the last good checkpoint.
+  • A resumed run is the uninterrupted run, bit for bit: the checkpoint holds the agent, the counters,
+    the metric sums of the progress row in the making, and the episode in progress as its actions
+    (``EnvRunner.state_dict``), replayed on resume to put the simulator back where it was. Rows logged
+    after the checkpoint are dropped first. So a run killed at any moment (SIGKILL included) and resumed
+    writes the same episodes.csv, progress.csv (but its timing columns) and policy files, byte for byte.
+  • ``--resume`` can change only what does not touch the learning state (``RESUMABLE``); anything else
+    is an error, never silently ignored.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
+import math
+import os
 import platform
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .agents import AGENTS
+from .agents.base import FLAG, TEXT, Valid, check_values, integer, number
 from .buffers import ReplayBuffer
-from .checkpoint import load_npz, save_npz
-from .envs import ActionScaler, EnvRunner, input_dim, is_goal_env, make_env, obs_layout
+from .checkpoint import atomic_write_bytes, atomic_write_text, load_npz, read_meta, remove_stale_temp, save_npz
+from .envs import ActionScaler, EnvRunner, input_dim, is_goal_env, make_env, obs_layout, reset_keeps_state
 from .errors import DivergedError, TinyRLError
 from .evaluate import evaluate
 from .her import HERBuffer
+from .nn import MLP
 from .normalizer import Normalizer
 from .policy import load_policy, save_policy
 from .presets import preset
@@ -94,6 +113,27 @@ class RunConfig:
     """A finished run folder whose networks start this run (transfer, e.g. FetchReach -> FetchPush):
     see tinyrl.transfer. The hidden layers must match; inputs the tasks share are mapped by name."""
 
+    # The type and range of every field above (see tinyrl.agents.base.Valid).
+    VALID = {
+        "algo": TEXT, "env": TEXT, "seed": integer(0), "steps": integer(1), "eval_every": integer(1),
+        "eval_episodes": integer(1), "eval_seed": integer(0), "log_every": integer(1),
+        "checkpoint_every": integer(1), "reward_min": number(nullable=True), "keep_snapshots": FLAG,
+        "init_from": Valid("str", nullable=True),
+    }
+
+    @classmethod
+    def from_dict(cls, values: dict) -> RunConfig:
+        """The run settings over the defaults, each checked against ``VALID`` (a ValueError names the
+        first bad one). A config.json from before a field existed gets that field's default."""
+        return cls(**check_values("run", dict(values), cls.VALID))
+
+
+# What ``tinyrl train --resume RUN`` may change: lengths and intervals of a run, and learning rates (to
+# resume a run that diverged with gentler ones; Adam's state does not depend on them). Everything else
+# would make the checkpoint mean something else, and is an error.
+RESUMABLE = {"run": ("steps", "eval_every", "eval_episodes", "log_every", "checkpoint_every", "keep_snapshots"),
+             "agent": ("actor_lr", "critic_lr", "alpha_lr")}
+
 
 def build(run: RunConfig, agent_settings: dict):
     if run.algo not in AGENTS:
@@ -104,10 +144,34 @@ def build(run: RunConfig, agent_settings: dict):
     except (TypeError, ValueError) as e:
         raise TinyRLError(str(e)) from None
     env = make_env(run.env)
-    layout = obs_layout(env)
-    obs_dim, act_dim = input_dim(layout), env.action_space.shape[0]
-    agent = agent_cls(obs_dim, act_dim, cfg, seed=run.seed, buffer=make_buffer(cfg, env, run.seed))
+    try:
+        layout = obs_layout(env)
+        obs_dim, act_dim = input_dim(layout), env.action_space.shape[0]
+        _check_memory(cfg.buffer_size, obs_dim, act_dim)
+        try:
+            agent = agent_cls(obs_dim, act_dim, cfg, seed=run.seed, buffer=make_buffer(cfg, env, run.seed))
+        except MemoryError:
+            raise TinyRLError(f"not enough memory for a replay buffer of buffer_size = {cfg.buffer_size}; "
+                              "choose a smaller one") from None
+        except ValueError as e:
+            raise TinyRLError(f"cannot build the {run.algo} agent: {e}") from None
+    except BaseException:
+        env.close()
+        raise
     return env, agent
+
+
+def _check_memory(buffer_size: int, obs_dim: int, act_dim: int) -> None:
+    """A replay buffer larger than the machine's memory fails when the run is made, not hours later when
+    it has filled: about (2 obs + act + 2) float32 per transition (216 B for the walker)."""
+    need = buffer_size * (2 * obs_dim + act_dim + 2) * 4
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return
+    if need > total:
+        raise TinyRLError(f"invalid setting buffer_size = {buffer_size}: its arrays would take {need / 1e9:.1f} GB, "
+                          f"more than this machine's {total / 1e9:.1f} GB of memory")
 
 
 def make_buffer(cfg, env, seed: int):
@@ -135,54 +199,107 @@ agent's checkpoint saves that generator's state with its own."""
     return None                    # the agent builds its own uniform ReplayBuffer, drawing from its generator
 
 
+RUN_FILES = ("config.json", "checkpoint.npz", "progress.csv", "episodes.csv", "policy.npz", "best_policy.npz",
+             "snapshots")
+
+
 def new_run(algo: str, env_id: str, out: Path, seed: int = 0, use_preset: bool = True,
             agent_overrides: dict | None = None, run_overrides: dict | None = None) -> Path:
-    """Create a run folder with its config.json. Settings: paper defaults < preset < overrides."""
+    """Create a run folder with its config.json. Settings: paper defaults < preset < overrides.
+
+    Everything is checked first (settings, environment, --init-from source, the folder), so a mistake
+    leaves nothing behind."""
+    out = Path(out)
+    _check_new_folder(out)
     p = preset(algo, env_id) if use_preset else {"agent": {}, "run": {}}
     run_values = {**p["run"], **(run_overrides or {}), "algo": algo, "env": env_id, "seed": seed}
-    known = {f.name for f in fields(RunConfig)}
-    if set(run_values) - known:
-        raise TinyRLError(f"unknown run settings {sorted(set(run_values) - known)}; known: {sorted(known)}")
-    run = RunConfig(**run_values)
+    try:
+        run = RunConfig.from_dict(run_values)
+    except ValueError as e:
+        raise TinyRLError(str(e)) from None
     agent_settings = {**p["agent"], **(agent_overrides or {})}
     env, agent = build(run, agent_settings)          # validates everything before a folder is made
-    if run.init_from:
-        from .transfer import init_from_run
-        init_from_run(agent, env, run.init_from)     # a source that does not fit fails here, not later
-    env.close()
-    out = Path(out)
-    if (out / "config.json").exists():
-        raise TinyRLError(f"{out} already holds a run; continue it with --resume {out} or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        if run.init_from:
+            from .transfer import init_from_run
+            init_from_run(agent, env, run.init_from)     # a source that does not fit fails here, not later
+    finally:
+        env.close()
     config = {"run": asdict(run), "agent": agent.cfg.to_dict(), "preset": use_preset,
               "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                          "processor": platform.processor() or platform.machine(), "numpy": np.__version__}}
-    (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+                          "processor": platform.processor() or platform.machine(), "numpy": np.__version__,
+                          "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}}
+    created = [d for d in (out, *out.parents) if not d.exists()]     # what a failure must take away again
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "config.json", json.dumps(config, indent=2) + "\n")
+    except OSError as e:
+        for d in created:                            # deepest first; rmdir only ever removes empty folders
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+        raise TinyRLError(f"cannot create the run folder {out}: {e.strerror or e}") from None
     return out
+
+
+def _check_new_folder(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise TinyRLError(f"--out {out} is a file, not a folder")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise TinyRLError(f"--out {out} is under {parent}, which is a file, not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK) and not out.exists():
+                raise TinyRLError(f"cannot create the run folder {out}: {parent} is not writable")
+            break
+    if (out / "config.json").exists():
+        raise TinyRLError(f"{out} already holds a run; continue it with --resume {out} or choose another --out")
+    found = [name for name in RUN_FILES if (out / name).exists()]
+    if found:
+        raise TinyRLError(f"{out} holds run files ({', '.join(found)}) but no config.json, so tinyrl cannot tell "
+                          "what run they belong to; choose another --out (or move them away)")
 
 
 def load_agent(run_dir):
     """The agent of a run folder, restored from its checkpoint: -> (agent, env, run config)."""
     run_dir = Path(run_dir)
-    run, agent_settings = _read_config(run_dir)
+    run, agent_settings = _parse_config(_read_config(run_dir), run_dir / "config.json")
     env, agent = build(run, agent_settings)
     arrays, _ = load_npz(run_dir / "checkpoint.npz", what="checkpoint")
     try:
         agent.load_state_dict(arrays)
     except (KeyError, ValueError) as e:
+        env.close()
         raise TinyRLError(f"the checkpoint of {run_dir} does not match its config ({e})") from None
     return agent, env, run
 
 
-def _read_config(run_dir: Path):
+def _read_config(run_dir: Path) -> dict:
+    """config.json as a dict (with its "run" and "agent" parts checked to be there)."""
     path = run_dir / "config.json"
     if not path.is_file():
         raise TinyRLError(f"{run_dir} is not a run folder (no config.json)")
     try:
         config = json.loads(path.read_text())
-        return RunConfig(**config["run"]), config["agent"]
-    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        if not (isinstance(config, dict) and isinstance(config.get("run"), dict)
+                and isinstance(config.get("agent"), dict)):
+            raise ValueError("it needs a 'run' and an 'agent' object")
+        return config
+    except (ValueError, OSError) as e:         # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise TinyRLError(f"{path} is not a valid run config ({e})") from None
+
+
+def _parse_config(config: dict, path: Path) -> tuple[RunConfig, dict]:
+    try:
+        return RunConfig.from_dict(config["run"]), config["agent"]
+    except ValueError as e:
+        raise TinyRLError(f"{path}: {e}") from None
+
+
+def _note(message: str) -> None:
+    """One line to stderr about what a run did on its own (resumed, dropped rows, changed settings)."""
+    print(f"tinyrl: {message}", file=sys.stderr)
 
 
 class _RunLock:
@@ -196,7 +313,10 @@ class _RunLock:
     def __enter__(self):
         import fcntl
 
-        self.file = open(self.path, "a+")
+        try:
+            self.file = open(self.path, "a+")
+        except OSError as e:
+            raise TinyRLError(f"cannot open the run lock {self.path}: {e.strerror or e}") from None
         try:
             fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -229,79 +349,180 @@ class _StopFlag:
             signal.signal(s, h)
 
 
-def train(run_dir, steps: int | None = None, progress: bool = True) -> dict:
+def train(run_dir, steps: int | None = None, progress: bool = True, changes: dict | None = None) -> dict:
     """Train (or resume) the run in ``run_dir`` until ``steps`` env steps (default: its config's).
+
+    ``steps`` is for this call only. ``changes`` ({"run": {...}, "agent": {...}}, what ``tinyrl train
+    --resume`` was given) are settings to change from here on: those in ``RESUMABLE`` are checked,
+    saved in config.json (with the step they took effect at, under "changes") and reported; any other
+    that differs from the run's own is a TinyRLError, before anything is written.
 
     Returns a summary; ``summary["stopped"]`` is True when SIGINT/SIGTERM stopped it early (after a
     checkpoint was written)."""
     run_dir = Path(run_dir)
-    run, agent_settings = _read_config(run_dir)
-    if steps is not None:
-        run.steps = steps
+    _read_config(run_dir)                                # "not a run folder" before anything else
     with _RunLock(run_dir):
+        config = _read_config(run_dir)
+        ckpt_path = run_dir / "checkpoint.npz"
+        at_step = int(read_meta(ckpt_path, what="checkpoint").get("step", 0)) if ckpt_path.exists() else 0
+        if changes:
+            config = _apply_changes(run_dir, config, changes, at_step)
+        run, agent_settings = _parse_config(config, run_dir / "config.json")
+        if steps is not None:
+            try:
+                run.steps = RunConfig.VALID["steps"].check("steps", steps)
+            except ValueError as e:
+                raise TinyRLError(str(e)) from None
+        if run.steps < at_step:
+            raise TinyRLError(f"the run in {run_dir} is already at step {at_step}, past steps = {run.steps}; "
+                              f"to go on, ask for more (--steps)")
+        for folder in (run_dir, run_dir / "snapshots"):
+            remove_stale_temp(folder)                    # left by a process killed while writing
         return _train(run_dir, run, agent_settings, progress)
+
+
+def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> dict:
+    """Check the settings asked for on resume against the run's own; save and report those that may
+    change (``RESUMABLE``); -> the updated config. Values equal to the run's own are no change."""
+    algo = config["run"].get("algo")
+    if algo not in AGENTS:
+        raise TinyRLError(f"{run_dir / 'config.json'}: unknown algorithm {algo!r}")
+    tables = {"run": RunConfig.VALID, "agent": AGENTS[algo][1].VALID}
+    defaults = {"run": asdict(RunConfig()), "agent": AGENTS[algo][1]().to_dict()}
+    updated = {part: dict(config[part]) for part in ("run", "agent")}
+    done, said = {}, []
+    for part in ("run", "agent"):
+        try:
+            asked = check_values(part if part == "run" else AGENTS[algo][1].__name__, changes.get(part) or {},
+                                 tables[part])
+        except ValueError as e:
+            raise TinyRLError(str(e)) from None
+        for key, value in asked.items():
+            old = tables[part][key].check(key, updated[part].get(key, defaults[part][key]))
+            if old == value:
+                continue
+            if key not in RESUMABLE[part]:
+                allowed = ", ".join(RESUMABLE["run"] + RESUMABLE["agent"])
+                raise TinyRLError(f"{key} cannot change when a run resumes (this run has {key} = {old!r}, "
+                                  f"asked for {value!r}); on resume only {allowed} can change. For other "
+                                  f"settings start a new run (--init-from {run_dir} starts it from this "
+                                  "run's networks)")
+            if key == "steps" and value < at_step:
+                raise TinyRLError(f"steps = {value} is below the step the run has reached ({at_step}); "
+                                  "ask for more steps to extend it")
+            updated[part][key] = list(value) if isinstance(value, tuple) else value
+            done.setdefault(part, {})[key] = [old, value]
+            said.append(f"{key} {value!r} (was {old!r})")
+    if not done:
+        return config
+    config = {**config, **updated, "changes": [*config.get("changes", []), {"step": at_step, **done}]}
+    atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
+    _note(f"resuming {run_dir} at step {at_step} with " + ", ".join(said) + " (saved in config.json)")
+    return config
 
 
 def _train(run_dir: Path, run: RunConfig, agent_settings: dict, progress: bool) -> dict:
     env, agent = build(run, agent_settings)
-    eval_env = make_env(run.env)
+    try:
+        return _loop(run_dir, run, env, agent, progress)
+    finally:
+        env.close()
+
+
+def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool) -> dict:
     ckpt_path = run_dir / "checkpoint.npz"
-    state = {"step": 0, "episodes": 0, "wall_s": 0.0, "best_eval": -np.inf, "recent": [], "recent_success": []}
+    # An episode must not depend on the episodes before it (or a resumed run could not repeat it): where
+    # an env's reset keeps simulator state, each episode gets a new env (see EnvRunner). Each evaluation
+    # likewise makes its own env.
+    fresh = (lambda: make_env(run.env)) if reset_keeps_state(env) else None
+    state = {"step": 0, "episodes": 0, "wall_s": 0.0, "best_eval": None, "recent": [], "recent_success": [],
+             "sums": {}}
     if ckpt_path.exists():
-        arrays, state = load_npz(ckpt_path, what="checkpoint")
+        arrays, saved = load_npz(ckpt_path, what="checkpoint")
+        state.update(saved)
         try:
             agent.load_state_dict(arrays)
         except (KeyError, ValueError) as e:
             raise TinyRLError(f"the checkpoint {ckpt_path} does not match this run's agent ({e})") from None
-        # A resumed run starts a fresh episode: a simulator's state is not saved.
-        runner = EnvRunner(env, seed=run.seed + 7919 * (state["step"] + 1), reward_min=run.reward_min)
-        _truncate_csv(run_dir / "progress.csv", state["step"])
-        _truncate_csv(run_dir / "episodes.csv", state["step"])
+        runner = EnvRunner(env, seed=run.seed, reward_min=run.reward_min, episodes=state["episodes"], make_env=fresh)
+        runner_state = {k[len("runner/"):]: v for k, v in arrays.items() if k.startswith("runner/")}
+        del arrays
+        if not runner_state:
+            _note(f"{ckpt_path} was written by an older tinyrl, without the episode in progress: training goes "
+                  f"on from step {state['step']} with a new episode (not bit for bit the uninterrupted run)")
+            _drop_partial_episode(agent.buffer)
+        else:
+            try:
+                exact = runner.load_state_dict(runner_state)
+            except (KeyError, ValueError) as e:
+                raise TinyRLError(f"the checkpoint {ckpt_path} has a broken episode record ({e})") from None
+            if not exact:
+                _note(f"the simulator did not replay the episode in progress at step {state['step']} exactly; "
+                      "it starts again from its first state (the run goes on, not bit for bit)")
+                _drop_partial_episode(agent.buffer)
     else:
         if run.init_from:
             from .transfer import init_from_run
             init_from_run(agent, env, run.init_from)
-        runner = EnvRunner(env, seed=run.seed, reward_min=run.reward_min)
-    runner.episodes = state["episodes"]
+        runner = EnvRunner(env, seed=run.seed, reward_min=run.reward_min, make_env=fresh)
+    step = int(state["step"])
+    dropped = _truncate_csv(run_dir / "progress.csv", step) + _truncate_csv(run_dir / "episodes.csv", step)
+    if dropped:
+        where = f"the checkpoint at step {step}" if step else "step 0 (there was no checkpoint yet)"
+        _note(f"resuming from {where}: dropped {dropped} CSV rows logged after it")
+    if step >= run.steps:
+        _note(f"the run in {run_dir} is already at step {step} of {run.steps}; nothing to do (extend it "
+              f"with --resume {run_dir} --steps N)")
     goal_env = is_goal_env(env)
     layout = obs_layout(env)
     progress_log = _CsvLog(run_dir / "progress.csv", progress_columns(agent, goal_env))
     episode_log = _CsvLog(run_dir / "episodes.csv", ["step", "return", "length"] + (["success"] if goal_env else []))
     recent = list(state["recent"])                      # returns of the last 10 training episodes
     recent_success = list(state.get("recent_success", []))   # and, for goal tasks, their successes
-    step, wall0, t0 = state["step"], state["wall_s"], time.perf_counter()
-    sums, last_row_step, last_row_time = {}, step, t0
+    best = state["best_eval"] if state["best_eval"] is not None else -math.inf
+    wall0, t0 = state["wall_s"], time.perf_counter()
+    # metric sums of the progress row in the making: saved with a checkpoint, so a resumed row is the same row
+    sums = {k: [float(v[0]), int(v[1])] for k, v in state.get("sums", {}).items()}
+    last_row_step, last_row_time = step, t0
     bar = _progress_bar(run, step, progress)
     policy_meta = {"run": str(run_dir)}
 
-    def check_weights():
-        for name, net in agent.nets.items():
-            for k, v in net.params.items():
-                if not np.all(np.isfinite(v)):
-                    raise DivergedError(f"the {name} network's '{k}' holds NaN/inf at env step {step}; "
-                                        "nothing was written at this step")
+    def check_policy():
+        """The actor (and input normaliser) a policy file would hold: finite, and finite on stored data."""
+        arrays = {f"actor/{k}": v for k, v in agent.nets["actor"].state_dict().items()}
+        normalizer = getattr(agent.buffer, "normalizer", None)
+        if normalizer is not None:
+            arrays.update({f"normalizer/{k}": v for k, v in normalizer.state_dict().items()})
+        _check_arrays(arrays, step)
+        _check_outputs(agent, step, only="actor")
 
     def save_checkpoint():
-        check_weights()                 # never write a non-finite state: the last good checkpoint stays
+        arrays = agent.state_dict()
+        _check_arrays(arrays, step)         # never write a non-finite state: the last good checkpoint stays
+        _check_outputs(agent, step)
+        arrays.update({f"runner/{k}": v for k, v in runner.state_dict().items()})
         state.update(step=step, episodes=runner.episodes, wall_s=wall0 + time.perf_counter() - t0, recent=recent,
-                     recent_success=recent_success)
-        save_npz(ckpt_path, agent.state_dict(), state)
+                     recent_success=recent_success, best_eval=best if math.isfinite(best) else None, sums=sums)
+        save_npz(ckpt_path, arrays, state)
 
     def save_policies(eval_mean=None):
-        check_weights()
-        save_policy(run_dir / "policy.npz", agent, run.env, env.action_space.low, env.action_space.high, layout,
-                    {**policy_meta, "step": step, "eval_mean": eval_mean})
+        nonlocal best
+        check_policy()
+        save = dict(agent=agent, env_id=run.env, action_low=env.action_space.low,
+                    action_high=env.action_space.high, layout=layout)
+        meta = {**policy_meta, "step": step, "eval_mean": eval_mean}
+        save_policy(run_dir / "policy.npz", **save, extra=meta)
         if eval_mean is not None and run.keep_snapshots:
             (run_dir / "snapshots").mkdir(exist_ok=True)
-            save_policy(run_dir / "snapshots" / f"policy-{step:08d}.npz", agent, run.env, env.action_space.low,
-                        env.action_space.high, layout, {**policy_meta, "step": step, "eval_mean": eval_mean})
-        if eval_mean is not None and eval_mean > state["best_eval"]:
-            state["best_eval"] = eval_mean
-            save_policy(run_dir / "best_policy.npz", agent, run.env, env.action_space.low,
-                        env.action_space.high, layout, {**policy_meta, "step": step, "eval_mean": eval_mean})
+            save_policy(run_dir / "snapshots" / f"policy-{step:08d}.npz", **save, extra=meta)
+        if eval_mean is not None and eval_mean > best:
+            best = eval_mean
+            save_policy(run_dir / "best_policy.npz", **save, extra=meta)
 
     stopped = False
-    with _StopFlag() as flag:
+    # A NaN or an overflow is caught by the checks below and reported in one line; numpy's own warnings
+    # about them would only print first.
+    with _StopFlag() as flag, np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         try:
             while step < run.steps and not flag.stop:
                 metrics = agent.train_step(runner)
@@ -309,7 +530,7 @@ def _train(run_dir: Path, run: RunConfig, agent_settings: dict, progress: bool) 
                 _check_finite(metrics, step)
                 for k, v in metrics.items():
                     s = sums.setdefault(k, [0.0, 0])
-                    s[0] += v
+                    s[0] += float(v)                    # float64 sums, the same whether resumed or not
                     s[1] += 1
                 for ret, length, success in runner.finished:
                     episode_log.write({"step": step, "return": round(ret, 3), "length": length,
@@ -330,14 +551,19 @@ def _train(run_dir: Path, run: RunConfig, agent_settings: dict, progress: bool) 
                         row[k] = round(sums[k][0] / sums[k][1], 5) if k in sums else ""
                     sums, last_row_step, last_row_time = {}, step, now
                     if do_eval:
-                        result = evaluate(agent_policy(agent, env), eval_env, run.eval_episodes, run.eval_seed)
+                        check_policy()
+                        eval_env = make_env(run.env)
+                        try:
+                            result = evaluate(agent_policy(agent, env), eval_env, run.eval_episodes, run.eval_seed)
+                        finally:
+                            eval_env.close()
                         returns = result.returns
                         row.update(eval_mean=round(float(returns.mean()), 2), eval_std=round(float(returns.std()), 2))
                         if result.successes is not None:
                             row["eval_success"] = round(float(result.successes.mean()), 3)
                         save_policies(float(returns.mean()))
                     progress_log.write(row)
-                    bar.set_postfix_str(_postfix(row, state["best_eval"]), refresh=False)
+                    bar.set_postfix_str(_postfix(row, best), refresh=False)
                 if step % run.checkpoint_every == 0 or step == run.steps:
                     save_checkpoint()
                 bar.update(1)
@@ -346,16 +572,69 @@ def _train(run_dir: Path, run: RunConfig, agent_settings: dict, progress: bool) 
                 save_checkpoint()
                 save_policies()
         except DivergedError as e:
-            last = f"the last good checkpoint {ckpt_path} is kept" if ckpt_path.exists() else "no checkpoint was written yet"
-            raise DivergedError(f"{e}. Training stopped at step {step}; {last}. Try lower learning rates.") from None
+            last = (f"the last good checkpoint {ckpt_path} (step {read_meta(ckpt_path).get('step')}) is kept"
+                    if ckpt_path.exists() else "no checkpoint was written yet")
+            raise DivergedError(f"{e}. Training stopped at step {step}; {last}. Try lower learning rates "
+                                f"(tinyrl train --resume {run_dir} --set critic_lr=...)") from None
+        except OSError as e:
+            raise TinyRLError(f"cannot write {e.filename or 'a run file'} at step {step}: {e.strerror or e}; "
+                              "the last checkpoint written is kept") from None
         finally:
             bar.close()
             progress_log.close()
             episode_log.close()
-            env.close()
-            eval_env.close()
-    return {"run": str(run_dir), "step": step, "stopped": stopped, "best_eval": state["best_eval"],
-            "wall_s": round(wall0 + time.perf_counter() - t0, 1)}
+            if runner.env is not env:
+                runner.close()
+    return {"run": str(run_dir), "step": step, "stopped": stopped,
+            "best_eval": best if math.isfinite(best) else None, "wall_s": round(wall0 + time.perf_counter() - t0, 1)}
+
+
+def _drop_partial_episode(buffer) -> None:
+    """An episode buffer (HER) halfway through an episode that will not go on: forget the steps written
+    so far (its slot is not sampleable until the episode closes), so the next episode starts the slot
+    afresh instead of growing past the time limit. A transition buffer has nothing to drop."""
+    if getattr(buffer, "step", 0):
+        buffer.step = 0
+
+
+def _check_arrays(arrays: dict, step: int) -> None:
+    """Every float array about to be saved must be finite. The replay data itself is checked as it is
+    added (``buffer.add``), so its arrays are skipped here (a pass over 216 MB would also double the
+    memory for a moment); its normaliser is checked."""
+    for key, value in arrays.items():
+        if key.startswith("buffer/") and not key.startswith("buffer/normalizer/"):
+            continue
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            raise DivergedError(f"'{key}' holds NaN/inf at env step {step}; nothing was written at this step")
+
+
+def _check_outputs(agent, step: int, only: str | None = None) -> None:
+    """Run each network (or only ``only``) on up to 64 stored transitions: weights can be finite and
+    still so large that the outputs overflow (one Adam step at a learning rate of 1e30 does that), and a
+    checkpoint of such networks would diverge again at once. Nothing the run depends on changes: the
+    buffer's generator is put back, and the networks run in eval mode (batch norm keeps its statistics)."""
+    buffer = agent.buffer
+    n = min(len(buffer), 64)
+    if n == 0:
+        return
+    generator = buffer.rng.bit_generator
+    saved = generator.state
+    try:
+        batch = buffer.sample(n)
+    finally:
+        generator.state = saved
+    for name, net in agent.nets.items():
+        if not isinstance(net, MLP) or (only is not None and name != only):
+            continue
+        training = net.training
+        net.eval()
+        try:
+            out = net.forward(batch.obs) if net.join_at is None else net.forward(batch.obs, batch.action)
+        finally:
+            net.train(training)
+        if not np.all(np.isfinite(out)):
+            raise DivergedError(f"the {name} network's outputs on stored data are NaN/inf at env step {step} "
+                                "(its weights are finite but out of range); nothing was written at this step")
 
 
 def _check_finite(metrics: dict, step: int) -> None:
@@ -398,6 +677,7 @@ class _CsvLog:
         self.writer = csv.DictWriter(self.file, fieldnames=columns)
         if new:
             self.writer.writeheader()
+            self.file.flush()
 
     def write(self, row: dict) -> None:
         self.writer.writerow(row)
@@ -407,30 +687,53 @@ class _CsvLog:
         self.file.close()
 
 
-def _truncate_csv(path: Path, step: int) -> None:
-    """On resume, drop rows logged after the checkpoint: the run continues from that step."""
+def _truncate_csv(path: Path, step: int) -> int:
+    """On resume, drop the rows logged after the checkpoint at ``step`` (the run goes on from there),
+    and a last row a kill cut short (no line end): -> how many rows were dropped. The kept lines keep
+    their bytes, and the file is rewritten atomically, so a kill here loses nothing either."""
     if not path.exists():
-        return
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows:
-        return
-    kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= step]
-    with open(path, "w", newline="") as f:
-        csv.writer(f).writerows(kept)
+        return 0
+    data = path.read_bytes()
+    lines = data.splitlines(keepends=True)
+    if not lines:
+        return 0
+    partial = not lines[-1].endswith(b"\n")
+    if partial:
+        lines.pop()
+    kept, dropped = lines[:1], int(partial and len(lines) > 0)
+    if lines:
+        width = len(next(csv.reader([lines[0].decode(errors="replace")]), []))
+        for line in lines[1:]:
+            row = next(csv.reader(io.StringIO(line.decode(errors="replace"))), [])
+            try:
+                ok = len(row) == width and int(row[0]) <= step
+            except ValueError:
+                ok = False
+            if ok:
+                kept.append(line)
+            else:
+                dropped += 1
+    if partial or dropped:
+        atomic_write_bytes(path, b"".join(kept))
+    return dropped
 
 
 def eval_policy_path(path, env_id: str | None, episodes: int, seed: int):
     """Load a policy (run folder or .npz) and evaluate it: -> (Evaluation, env_id)."""
+    for name, value, low in (("--episodes", episodes, 1), ("--seed", seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise TinyRLError(f"{name} {value!r}: it must be an integer ≥ {low}")
     policy = load_policy(path)
     env_id = env_id or policy.meta["env"]
     env = make_env(env_id)
-    layout = obs_layout(env)
-    if input_dim(layout) != policy.obs_dim or ("desired_goal" in layout) != ("desired_goal" in policy.layout):
-        env.close()
-        raise TinyRLError(f"the policy takes observations {policy.layout} but {env_id} gives {layout}: "
-                          f"it was trained on {policy.meta['env']}")
     try:
+        layout = obs_layout(env)
+        if input_dim(layout) != policy.obs_dim or ("desired_goal" in layout) != ("desired_goal" in policy.layout):
+            raise TinyRLError(f"the policy takes observations {policy.layout} but {env_id} gives {layout}: "
+                              f"it was trained on {policy.meta['env']}")
+        if env.action_space.shape[0] != policy.act_dim:
+            raise TinyRLError(f"the policy outputs {policy.act_dim} actions but {env_id} takes "
+                              f"{env.action_space.shape[0]}: it was trained on {policy.meta['env']}")
         return evaluate(policy, env, episodes, seed), env_id
     finally:
         env.close()

@@ -7,7 +7,9 @@ The algorithm itself, line by line, is in each agent's own file.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+import math
+from dataclasses import asdict, dataclass
+from numbers import Integral, Real
 
 import numpy as np
 
@@ -15,11 +17,123 @@ from ..noise import GaussianNoise, LinearSchedule, OUNoise
 from ..policy import greedy_action
 
 
+# ---- allowed values of a setting ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Valid:
+    """The type and range a setting allows. Each config lists one per field in its ``VALID`` table, right
+    below its fields; ``from_dict`` (how every run builds its configs) checks them, so a bad value is a
+    one-line error when the run is made, before a folder exists, instead of a crash after the warm-up.
+
+    kind    "int", "float" (finite), "bool", "str" (non-empty), "choice" (one of ``options``) or
+            "widths" (a non-empty list of layer widths, each an int ≥ 1)
+    low, high        bounds of an "int" or "float" (None: unbounded); ``open_low``/``open_high`` exclude them
+    nullable         None (JSON null) is allowed too
+    """
+
+    kind: str
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False
+    open_high: bool = False
+    options: tuple = ()
+    nullable: bool = False
+
+    def describe(self) -> str:
+        """What is allowed, in words: "an integer ≥ 1", "a number in (0, 1]", "one of 'ou', 'gaussian'"."""
+        if self.kind in ("int", "float"):
+            what = "an integer" if self.kind == "int" else "a number"
+            lo, hi = self.low, self.high
+            if lo is not None and hi is not None:
+                text = f"{what} in {'(' if self.open_low else '['}{lo:g}, {hi:g}{')' if self.open_high else ']'}"
+            elif lo is not None:
+                text = f"{what} {'>' if self.open_low else '≥'} {lo:g}"
+            elif hi is not None:
+                text = f"{what} {'<' if self.open_high else '≤'} {hi:g}"
+            else:
+                text = f"{what} (finite)" if self.kind == "float" else what
+        elif self.kind == "bool":
+            text = "true or false"
+        elif self.kind == "str":
+            text = "a non-empty string"
+        elif self.kind == "choice":
+            text = "one of " + ", ".join(repr(o) for o in self.options)
+        else:
+            text = "a list of layer widths, each an integer ≥ 1 (e.g. [256, 256])"
+        return text + (", or null" if self.nullable else "")
+
+    def check(self, name: str, value):
+        """-> the value in its canonical type (int, float, tuple of widths), or a ValueError naming the
+        setting, the value and what is allowed."""
+        if value is None and self.nullable:
+            return None
+        out = self._convert(value)
+        if out is _BAD:
+            raise ValueError(f"invalid setting {name} = {value!r}: it must be {self.describe()}")
+        return out
+
+    def _convert(self, v):
+        if self.kind in ("int", "float"):
+            if isinstance(v, bool) or not isinstance(v, Real) or not math.isfinite(v):
+                return _BAD
+            if self.kind == "int":
+                if not (isinstance(v, Integral) or float(v).is_integer()):
+                    return _BAD
+                v = int(v)
+            else:
+                v = float(v)
+            if self.low is not None and (v < self.low or (self.open_low and v == self.low)):
+                return _BAD
+            if self.high is not None and (v > self.high or (self.open_high and v == self.high)):
+                return _BAD
+            return v
+        if self.kind == "bool":
+            return v if isinstance(v, bool) else _BAD
+        if self.kind == "str":
+            return v if isinstance(v, str) and v else _BAD
+        if self.kind == "choice":
+            return v if any(v == o and type(v) is type(o) for o in self.options) else _BAD
+        if isinstance(v, (list, tuple)) and v and all(
+                isinstance(w, Integral) and not isinstance(w, bool) and w >= 1 for w in v):
+            return tuple(int(w) for w in v)
+        return _BAD
+
+
+_BAD = object()
+
+
+def integer(low=None, high=None, nullable=False) -> Valid:
+    return Valid("int", low, high, nullable=nullable)
+
+
+def number(low=None, high=None, *, above=None, below=None, nullable=False) -> Valid:
+    """A finite number; ``low``/``high`` are inclusive bounds, ``above``/``below`` exclusive ones."""
+    return Valid("float", low if above is None else above, high if below is None else below,
+                 open_low=above is not None, open_high=below is not None, nullable=nullable)
+
+
+def choice(*options, nullable=False) -> Valid:
+    return Valid("choice", options=options, nullable=nullable)
+
+
+FLAG, TEXT, WIDTHS = Valid("bool"), Valid("str"), Valid("widths")
+
+
+def check_values(owner: str, values: dict, valid: dict[str, Valid]) -> dict:
+    """Check a dict of settings against a VALID table: -> the values in their canonical types.
+    Unknown names are an error that lists the known ones."""
+    unknown = set(values) - set(valid)
+    if unknown:
+        raise ValueError(f"unknown {owner} settings {sorted(unknown)}; known: {sorted(valid)}")
+    return {k: valid[k].check(k, v) for k, v in values.items()}
+
+
+
 @dataclass
 class AgentConfig:
     """Hyperparameters every off-policy actor-critic here uses. Each agent overrides the defaults.
 
-    Units: "env steps" count calls to env.step; "gradient steps" count critic updates.
+    Units: "env steps" count calls to env.step; "gradient steps" count critic updates. The type and
+    range each field allows is in ``VALID``, below the fields.
     """
 
     hidden: tuple = (256, 256)
@@ -54,18 +168,42 @@ class AgentConfig:
     """Normalise network inputs by running mean/std (clipped to ±5, as in HER's code). None: on for goal
     environments, off otherwise."""
 
-    @classmethod
-    def from_dict(cls, values: dict) -> "AgentConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(values) - known
-        if unknown:
-            raise ValueError(f"unknown {cls.__name__} settings {sorted(unknown)}; known: {sorted(known)}")
-        values = dict(values)
-        if "hidden" in values:
-            values["hidden"] = tuple(values["hidden"])
-        return cls(**values)
+    # The type and range of every field above (see ``Valid``); subclasses add their own fields' entries.
+    VALID = {
+        "hidden": WIDTHS,
+        "actor_lr": number(above=0),
+        "critic_lr": number(above=0),
+        "critic_weight_decay": number(0),
+        "gamma": number(0, 1),
+        "tau": number(above=0, high=1),
+        "batch_size": integer(1),
+        "buffer_size": integer(1),
+        "start_steps": integer(0),
+        "critic_action_layer": integer(0),
+        "init": choice("pytorch", "ddpg"),
+        "her": choice("future", "final", "episode", "none"),
+        "her_k": integer(0),
+        "normalize_obs": Valid("bool", nullable=True),
+    }
 
-    def to_dict(self) -> dict:
+    @classmethod
+    def from_dict(cls, values: dict[str, object]) -> AgentConfig:
+        """The config with these values over the defaults, each checked against ``VALID`` and the
+        rules between fields (``check_relations``): a ValueError names the first bad setting."""
+        cfg = cls(**check_values(cls.__name__, dict(values), cls.VALID))
+        cfg.check_relations()
+        return cfg
+
+    def check_relations(self) -> None:
+        """Rules that tie fields together (each field's own range is in ``VALID``)."""
+        if self.critic_action_layer > len(self.hidden):
+            raise ValueError(f"invalid setting critic_action_layer = {self.critic_action_layer}: with hidden "
+                             f"{list(self.hidden)} the critic's Linear layers are 0..{len(self.hidden)}")
+        if self.batch_size > self.buffer_size:
+            raise ValueError(f"invalid setting batch_size = {self.batch_size}: a minibatch cannot be larger "
+                             f"than the replay buffer (buffer_size = {self.buffer_size})")
+
+    def to_dict(self) -> dict[str, object]:
         return asdict(self)
 
 
@@ -85,8 +223,17 @@ class DeterministicConfig(AgentConfig):
     actor_norm: str | None = None
     """Normalisation before each hidden activation of the actor: None, "batch" or "layer"."""
 
+    VALID = {
+        **AgentConfig.VALID,
+        "noise": choice("gaussian", "ou"),
+        "noise_sigma": number(0),
+        "noise_sigma_final": number(0, nullable=True),
+        "noise_decay_steps": integer(1),
+        "actor_norm": choice("batch", "layer", nullable=True),
+    }
 
-def exploration_noise(cfg: DeterministicConfig, act_dim: int, rng) -> GaussianNoise | OUNoise:
+
+def exploration_noise(cfg: DeterministicConfig, act_dim: int, rng: np.random.Generator) -> GaussianNoise | OUNoise:
     """The exploration noise the config asks for (σ constant or linearly decayed)."""
     sigma = cfg.noise_sigma
     if cfg.noise_sigma_final is not None:
@@ -116,7 +263,7 @@ class Agent:
         "q": "mean Q(s, a) on sampled batches; it should track the discounted return, not run away",
     }
 
-    def act_greedy(self, obs) -> np.ndarray:
+    def act_greedy(self, obs: np.ndarray | dict[str, np.ndarray]) -> np.ndarray:
         """The greedy action in [−1, 1]^act_dim.   obs: (obs_dim,) or a goal dict -> (act_dim,)
 
         The input is what the networks learn from: the buffer's ``inputs`` flattens a goal dict to
@@ -127,7 +274,7 @@ class Agent:
         actor.train()
         return greedy_action(out, self.policy_head, self.act_dim)
 
-    def state_dict(self) -> dict:
+    def state_dict(self) -> dict[str, np.ndarray]:
         state = {}
         for name, net in self.nets.items():
             state.update({f"nets/{name}/{k}": v for k, v in net.state_dict().items()})
@@ -142,7 +289,7 @@ class Agent:
         state["counters"] = np.array(json.dumps(self.counters))
         return state
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         def part(prefix):
             return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
 

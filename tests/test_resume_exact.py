@@ -1,0 +1,148 @@
+"""Bit-exact resume: a run killed at random moments (SIGKILL, and once SIGINT) and resumed after each
+kill writes the same episodes.csv, progress.csv (its timing columns aside), policy.npz, best_policy.npz
+and snapshots, byte for byte, as the same run uninterrupted, and ends with the same checkpoint.
+
+Each run is a subprocess (``python -m tinyrl.cli train --resume RUN``), as a user's would be. The kills
+land at random steps: each waits until the process has logged a new progress row, then a random moment
+more. The first kill comes right after the first row, before the first checkpoint (so the resume starts
+from step 0 and must drop that row). After every kill the test also leaves what a kill during a write
+would leave: a half-written last line in both CSVs and stale ``.tmp`` files. The checkpoint interval is
+prime, so checkpoints fall in the middle of episodes and of progress rows (the hard case: the episode in
+progress must be replayed and the row's metric sums restored)."""
+
+import csv
+import filecmp
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tinyrl.checkpoint import load_npz
+from tinyrl.train import new_run
+
+TIMING = ("wall_s", "steps_per_s")
+SMALL = {"hidden": [16, 16], "start_steps": 300, "batch_size": 32}
+
+
+def _cli(run):
+    return [sys.executable, "-m", "tinyrl.cli", "train", "--resume", str(run), "--no-progress"]
+
+
+def _env():
+    return {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+
+
+def _last_row_step(run):
+    """The step of the last whole row of progress.csv (0 if none)."""
+    path = run / "progress.csv"
+    if not path.exists():
+        return 0
+    lines = path.read_bytes().splitlines(keepends=True)
+    whole = [ln for ln in lines[1:] if ln.endswith(b"\n")]
+    return int(whole[-1].split(b",")[0]) if whole else 0
+
+
+def _checkpoint_step(run):
+    path = run / "checkpoint.npz"
+    return int(load_npz(path)[1]["step"]) if path.exists() else 0
+
+
+def _run_with_kills(run, kills, rng, timeout=120):
+    """Resume ``run`` until it finishes, killing it ``kills`` times: -> [(signal, last row step at the
+    kill, checkpoint step after it), ...]."""
+    landed = []
+    deadline = time.time() + timeout
+    while True:
+        proc = subprocess.Popen(_cli(run), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        if len(landed) < kills:
+            start = _last_row_step(run)
+            while proc.poll() is None and _last_row_step(run) <= start and time.time() < deadline:
+                time.sleep(0.01)                        # until the resumed process logs a new row
+            if landed:                                   # the first kill: right after the first row
+                time.sleep(rng.uniform(0.0, 0.5))
+            sig = signal.SIGINT if len(landed) == 1 else signal.SIGKILL
+            if proc.poll() is None:
+                proc.send_signal(sig)
+        _, err = proc.communicate(timeout=timeout)
+        assert time.time() < deadline, "the runs took too long"
+        if proc.returncode == 0:
+            return landed
+        assert proc.returncode in (-signal.SIGKILL, 130), err
+        landed.append(("SIGKILL" if proc.returncode < 0 else "SIGINT", _last_row_step(run), _checkpoint_step(run)))
+        # what a kill in the middle of a write leaves behind
+        for name in ("progress.csv", "episodes.csv"):
+            if (run / name).exists():
+                with open(run / name, "ab") as f:
+                    f.write(b"99999,1")
+        (run / "checkpoint.npz.tmp").write_bytes(b"PK\x03\x04 half a checkpoint")
+        (run / "policy.npz.tmp").write_bytes(b"")
+
+
+def _progress(run):
+    with open(run / "progress.csv", newline="") as f:
+        return [{k: v for k, v in r.items() if k not in TIMING} for r in csv.DictReader(f)]
+
+
+def _assert_same_run(ref, run):
+    assert filecmp.cmp(ref / "episodes.csv", run / "episodes.csv", shallow=False), "episodes.csv differs"
+    assert _progress(ref) == _progress(run), "progress.csv differs (timing columns aside)"
+    for name in ("policy.npz", "best_policy.npz"):
+        assert filecmp.cmp(ref / name, run / name, shallow=False), f"{name} differs"
+    snaps = sorted(os.listdir(ref / "snapshots"))
+    assert snaps and snaps == sorted(os.listdir(run / "snapshots"))
+    for name in snaps:
+        assert filecmp.cmp(ref / "snapshots" / name, run / "snapshots" / name, shallow=False), name
+    (a, meta_a), (b, meta_b) = load_npz(ref / "checkpoint.npz"), load_npz(run / "checkpoint.npz")
+    assert sorted(a) == sorted(b)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    meta_a.pop("wall_s"), meta_b.pop("wall_s")
+    assert meta_a == meta_b
+    assert not list(run.glob("*.tmp")), "stale temporary files were left"
+
+
+@pytest.mark.parametrize("env_id,steps,kills,seed", [("Pendulum-v1", 2500, 4, 0), ("BipedalWalker-v3", 2500, 3, 1)])
+def test_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path, env_id, steps, kills, seed):
+    template = new_run("td3", env_id, tmp_path / "template", agent_overrides=SMALL,
+                       run_overrides={"steps": steps, "eval_every": 1000, "eval_episodes": 1, "log_every": 100,
+                                      "checkpoint_every": 173})
+    run = tmp_path / "run"              # both runs train in this folder: policy files record their folder
+    shutil.copytree(template, run)
+    assert _run_with_kills(run, 0, None) == []
+    ref = run.rename(tmp_path / "reference")
+    shutil.copytree(template, run)
+    landed = _run_with_kills(run, kills, random.Random(seed))
+    print(f"{env_id}: kills (signal, last row step, checkpoint step): {landed}")
+    assert len(landed) == kills and landed[0][2] == 0, landed       # the first before any checkpoint
+    _assert_same_run(ref, run)
+
+
+def test_a_checkpoint_from_before_exact_resume_still_resumes(tmp_path, capsys):
+    """A checkpoint written by the earlier tinyrl (no episode record, no metric sums) and a config.json
+    without the newer run fields still resume: a new episode starts, and one line says so."""
+    from tinyrl.checkpoint import save_npz
+    from tinyrl.train import train
+
+    run = new_run("td3", "Pendulum-v1", tmp_path / "run", agent_overrides=SMALL,
+                  run_overrides={"steps": 500, "eval_every": 500, "eval_episodes": 1, "checkpoint_every": 250})
+    train(run, steps=450, progress=False)
+    arrays, meta = load_npz(run / "checkpoint.npz")
+    arrays = {k: v for k, v in arrays.items() if not k.startswith("runner/")}
+    meta.pop("sums")
+    meta["best_eval"] = -float("inf")                 # as the earlier code saved it (-Infinity)
+    save_npz(run / "checkpoint.npz", arrays, meta)
+    config = json.loads((run / "config.json").read_text())
+    for key in ("keep_snapshots", "init_from"):
+        del config["run"][key]
+    (run / "config.json").write_text(json.dumps(config))
+    capsys.readouterr()
+    assert train(run, progress=False)["step"] == 500
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("tinyrl:")]
+    assert len(notes) == 1 and "older tinyrl" in notes[0] and "step 450" in notes[0], notes
