@@ -52,8 +52,8 @@ def record(policy_or_run, out, episodes: int = 1, seed: int = 0, fps: float | No
     if kind not in (".gif", ".png"):
         raise TinyRLError(f"record writes .gif (animation) or .png (a strip of frames), not '{out.suffix or out.name}'")
     if int(episodes) < 1 or int(every) < 1 or not scale > 0 or (max_steps is not None and int(max_steps) < 1):
-        raise TinyRLError(f"record needs episodes ≥ 1, every ≥ 1, scale > 0 and max_steps ≥ 1; got episodes={episodes}, "
-                          f"every={every}, scale={scale}, max_steps={max_steps}")
+        raise TinyRLError(f"record needs episodes ≥ 1, every ≥ 1, scale > 0 and max_steps ≥ 1; got "
+                          f"episodes={episodes}, every={every}, scale={scale}, max_steps={max_steps}")
     if fps is not None and not fps > 0:
         raise TinyRLError(f"record: fps must be positive, got {fps}")
     policy = policy_or_run if isinstance(policy_or_run, Policy) else load_policy(policy_or_run)
