@@ -321,3 +321,21 @@ def test_ou_noise_resets_at_each_episode_start_and_bn_actor_acts_on_one_state(al
         agent.train_step(runner)                       # batch norm in eval mode for single states
     assert seen == [0, 5, 10]                          # before the first action of each episode
     assert np.all(np.abs(agent.buffer.action[:12]) <= 1.0)
+
+
+def test_ddpg_and_td3_train_step_are_the_same_code():
+    """The loop body (act, step, store, warm-up, update) is written out in both agent files so each reads
+    as its pseudocode; only the comments and line tags may differ. Compare the code itself (the syntax
+    tree, which has no comments), docstrings dropped: a fix made in one file must be made in the other."""
+    import ast
+    import inspect
+    import textwrap
+
+    from tinyrl.agents import DDPG, TD3
+
+    def body(cls):
+        fn = ast.parse(textwrap.dedent(inspect.getsource(cls.train_step))).body[0]
+        statements = fn.body[1:] if isinstance(fn.body[0], ast.Expr) else fn.body   # drop the docstring
+        return [ast.dump(s) for s in statements]
+
+    assert body(DDPG) == body(TD3)
