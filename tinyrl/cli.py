@@ -45,6 +45,31 @@ def _json_line(record: dict) -> str:
     return json.dumps({k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in record.items()})
 
 
+def _check_out(out) -> None:
+    """An --out JSON file must be writable where it is named: checked before any episode runs."""
+    if out:
+        out = Path(out)
+        if out.is_dir() or not out.parent.is_dir():
+            raise TinyRLError(f"--out {out}: " + (f"{out} is a folder; name a .json file" if out.is_dir()
+                              else f"the folder {out.parent} does not exist"))
+
+
+def _write_json(out, record: dict) -> None:
+    """Strict JSON (no NaN), written atomically: a kill never leaves half a file."""
+    from .checkpoint import atomic_write_text
+
+    atomic_write_text(out, json.dumps(record, indent=2, allow_nan=False) + "\n")
+
+
+def _print_summary(s: dict, label: str, as_json: bool) -> None:
+    """One evaluation summary (eval, baseline): a JSON line, or a sentence a person reads."""
+    if as_json:
+        print(_json_line(s))
+        return
+    success = f", success rate {s['success_rate']:.2f}" if "success_rate" in s else ""
+    print(f"{label}: mean {s['mean']:.1f} ± {s['std']:.1f} (min {s['min']:.1f}, max {s['max']:.1f}){success}")
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage mistake is one line (exit code 2), like every other tinyrl error."""
 
@@ -114,26 +139,15 @@ def cmd_eval(args) -> int:
     from .evaluate import summarize
     from .train import eval_policy_path
 
-    if args.out:                                     # before the episodes run, not after
-        out = Path(args.out)
-        if out.is_dir() or not out.parent.is_dir():
-            raise TinyRLError(f"--out {args.out}: " + (f"{out} is a folder; name a .json file" if out.is_dir()
-                              else f"the folder {out.parent} does not exist"))
+    _check_out(args.out)                             # before the episodes run, not after
     result, env_id = eval_policy_path(args.policy, args.env, args.episodes, args.seed)
     s = {"policy": str(args.policy), "env": env_id, "seed": args.seed, **summarize(result)}
     if args.out:
-        from .checkpoint import atomic_write_text
-
         record = {**s, "returns": [round(r, 3) for r in result.returns]}
         if result.successes is not None:
             record["successes"] = [int(x) for x in result.successes]
-        atomic_write_text(args.out, json.dumps(record, indent=2, allow_nan=False) + "\n")
-    if args.json:
-        print(_json_line(s))
-    else:
-        success = f", success rate {s['success_rate']:.2f}" if "success_rate" in s else ""
-        print(f"{env_id}: {s['episodes']} episodes, seed {args.seed}: mean {s['mean']:.1f} ± {s['std']:.1f} "
-              f"(min {s['min']:.1f}, max {s['max']:.1f}){success}")
+        _write_json(args.out, record)
+    _print_summary(s, f"{env_id}: {s['episodes']} episodes, seed {args.seed}", args.json)
     return 0
 
 
@@ -206,18 +220,12 @@ def cmd_sweep_eval(args) -> int:
 def cmd_baseline(args) -> int:
     from .sweep import random_baseline
 
-    if args.out and not Path(args.out).parent.is_dir():
-        raise TinyRLError(f"--out {args.out}: the folder {Path(args.out).parent} does not exist")
+    _check_out(args.out)
     record = random_baseline(args.env, args.episodes, args.seed)
     if args.out:
-        Path(args.out).write_text(json.dumps(record, indent=2) + "\n")
+        _write_json(args.out, record)
     s = {k: v for k, v in record.items() if k not in ("returns", "successes")}
-    if args.json:
-        print(json.dumps(s))
-    else:
-        success = f", success rate {s['success_rate']:.2f}" if "success_rate" in s else ""
-        print(f"{args.env}: uniform random policy, {s['episodes']} episodes, seed {args.seed}: mean {s['mean']:.1f} "
-              f"± {s['std']:.1f} (min {s['min']:.1f}, max {s['max']:.1f}){success}")
+    _print_summary(s, f"{args.env}: uniform random policy, {s['episodes']} episodes, seed {args.seed}", args.json)
     return 0
 
 
