@@ -28,6 +28,23 @@ def best_time(fn, repeats=7, number=50, warmup=20):
     return best
 
 
+def best_times(fns: dict, rounds=7, number=25, warmup=10) -> dict:
+    """Seconds per call of each function, timed in turns: every round times `number` calls of each in
+    the same order, and each keeps its best round. Taking turns means a disturbance on a shared machine
+    (another process, a frequency change) hits every contender alike, so their ratios stay fair."""
+    for fn in fns.values():
+        for _ in range(warmup):
+            fn()
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(number):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / number)
+    return best
+
+
 def peak_gflops(n=2048):
     """float32 GFLOP/s of one large square matmul: the most this core's BLAS can do."""
     rng = np.random.default_rng(0)

@@ -12,6 +12,10 @@ logs a progress row (every ``--every`` env steps) this script reads the child's 
 
     python benchmarks/soak_memory.py                     # TD3, BipedalWalker-v3, 200k steps (~20 min idle)
     python benchmarks/soak_memory.py --steps 5000 --every 500 --set hidden=[16,16] --set start_steps=1000
+    python benchmarks/soak_memory.py --attach runs/sweep-td3-BipedalWalker-v3/default/s0 --pid 30145
+
+``--attach RUN --pid PID`` samples a run that is already training (one of a sweep's, say) instead of
+starting one, until that process exits: the soak then costs no training of its own.
 
 It prints a row per sample, then the growth against the buffer's bytes and the slope of the excess over
 the second half of the run (a leak shows as a slope; one-time allocations do not).
@@ -45,6 +49,21 @@ def last_step(progress: Path) -> int:
     return int(lines[-1].split(",")[0]) if lines else 0
 
 
+def sample_rss(pid: int, progress: Path, alive) -> list[tuple[int, int, int]]:
+    """(step, VmRSS, VmHWM) each time a new progress row appears, until ``alive()`` turns False."""
+    samples, seen = [], 0
+    while alive():
+        step = last_step(progress)
+        if step > seen:
+            try:
+                samples.append((step, rss_bytes(pid), rss_bytes(pid, "VmHWM")))
+            except (FileNotFoundError, RuntimeError):           # it has just exited
+                break
+            seen = step
+        time.sleep(0.02)
+    return samples
+
+
 def slope(xs: list[float], ys: list[float]) -> float:
     """Least-squares slope of ys against xs."""
     n = len(xs)
@@ -63,35 +82,42 @@ def main() -> int:
     p.add_argument("--eval-every", type=int, default=50_000)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="agent setting, as for train")
     p.add_argument("--out", help="run folder (default: a temporary one, removed afterwards)")
+    p.add_argument("--attach", metavar="RUN", help="sample this run, already training, instead of starting one")
+    p.add_argument("--pid", type=int, help="with --attach: the pid of the process training RUN")
     args = p.parse_args()
+    if (args.attach is None) != (args.pid is None):
+        p.error("--attach RUN and --pid PID go together (find the pid with: pgrep -af 'train.*RUN')")
 
     with tempfile.TemporaryDirectory() as scratch:
-        run = Path(args.out or Path(scratch) / "soak")
-        cmd = [sys.executable, "-m", "tinyrl.cli", "train", args.algo, "--env", args.env, "--out", str(run),
-               "--steps", str(args.steps), "--run-set", f"log_every={args.every}", "--checkpoint-every",
-               str(args.checkpoint_every), "--eval-every", str(args.eval_every), "--eval-episodes", "1",
-               "--no-progress", *[x for kv in args.set for x in ("--set", kv)]]
-        child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        samples = []                                           # (step, rss bytes)
-        seen = 0
-        while child.poll() is None:
-            step = last_step(run / "progress.csv")
-            if step > seen:
-                try:
-                    samples.append((step, rss_bytes(child.pid)))
-                    peak = rss_bytes(child.pid, "VmHWM")
-                except (FileNotFoundError, RuntimeError):       # it has just exited
-                    break
-                seen = step
-            time.sleep(0.02)
-        err = child.communicate()[1]
-        if child.returncode != 0:
-            print(f"the training run failed (exit {child.returncode}):\n{err}", file=sys.stderr)
+        if args.attach:
+            run, pid, child = Path(args.attach), args.pid, None
+            if not Path(f"/proc/{pid}").exists():
+                p.error(f"no process {pid} is running")
+        else:
+            run = Path(args.out or Path(scratch) / "soak")
+            cmd = [sys.executable, "-m", "tinyrl.cli", "train", args.algo, "--env", args.env, "--out", str(run),
+                   "--steps", str(args.steps), "--run-set", f"log_every={args.every}", "--checkpoint-every",
+                   str(args.checkpoint_every), "--eval-every", str(args.eval_every), "--eval-episodes", "1",
+                   "--no-progress", *[x for kv in args.set for x in ("--set", kv)]]
+            child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            pid = child.pid
+        def alive() -> bool:
+            return child.poll() is None if child is not None else Path(f"/proc/{pid}").exists()
+
+        samples = sample_rss(pid, run / "progress.csv", alive)
+        if child is not None:
+            err = child.communicate()[1]
+            if child.returncode != 0:
+                print(f"the training run failed (exit {child.returncode}):\n{err}", file=sys.stderr)
+                return 1
+        if len(samples) < 3:
+            print(f"only {len(samples)} samples of {run}: too few to say anything", file=sys.stderr)
             return 1
         config = json.loads((run / "config.json").read_text())
         with open(run / "progress.csv", newline="") as f:
             rows = list(csv.DictReader(f))
         speed = [float(r["steps_per_s"]) for r in rows[1:] if r["steps_per_s"]]
+        args.algo, args.env, args.steps = config["run"]["algo"], config["run"]["env"], samples[-1][0]
 
     from tinyrl.envs import input_dim, make_env, obs_layout       # only now: the child had the CPU
 
@@ -108,6 +134,8 @@ def main() -> int:
     print(f"{args.algo} on {args.env}, {args.steps:,} steps, hidden {config['agent']['hidden']}, buffer "
           f"{capacity:,} transitions of {per_transition} B; gradient steps from step {start:,}")
     print(f"{'step':>9} {'RSS MB':>8} {'growth MB':>10} {'buffer MB':>10} {'excess MB':>10}")
+    peak = max(h for _, _, h in samples)
+    samples = [(s, r) for s, r, _ in samples]
     s0, r0 = samples[0]
     for s, r in samples:
         print(f"{s:>9,} {r / 1e6:>8.1f} {(r - r0) / 1e6:>10.2f} {(expected(s) - expected(s0)) / 1e6:>10.2f} "

@@ -66,9 +66,9 @@ dL_db = dL_dz
 dL_dx = dL_dz * w
 print(f"{'step':8s} {'local derivative':>18s} {'× upstream':>12s} {'= gradient':>12s}")
 print(f"{'dL/dy':8s} {'y − t':>18s} {1.0:12.6f} {dL_dy:+12.6f}")
-print(f"{'dL/dz':8s} {'1 − y² = %.6f' % dy_dz:>18s} {dL_dy:+12.6f} {dL_dz:+12.6f}")
+print(f"{'dL/dz':8s} {f'1 − y² = {dy_dz:.6f}':>18s} {dL_dy:+12.6f} {dL_dz:+12.6f}")
 for i in range(3):
-    print(f"{'dL/dw%d' % i:8s} {'x%d = %+.2f' % (i, x[i]):>18s} {dL_dz:+12.6f} {dL_dw[i]:+12.6f}")
+    print(f"{f'dL/dw{i}':8s} {f'x{i} = {x[i]:+.2f}':>18s} {dL_dz:+12.6f} {dL_dw[i]:+12.6f}")
 print(f"{'dL/db':8s} {'1':>18s} {dL_dz:+12.6f} {dL_db:+12.6f}")
 
 # %% [markdown]
@@ -237,8 +237,9 @@ def wrong_sigmoid_neuron_grads(x, w, b, t):   # uses tanh's derivative 1 − y²
 def check_sigmoid_neuron(grads_fn):
     check_rng = np.random.default_rng(42)
     for _ in range(5):
-        xs, ws, bs, ts = check_rng.standard_normal(3), check_rng.standard_normal(3), np.array([check_rng.normal()]), check_rng.uniform()
-        loss = lambda: 0.5 * (1.0 / (1.0 + np.exp(-(ws @ xs + bs[0]))) - ts) ** 2
+        xs, ws = check_rng.standard_normal(3), check_rng.standard_normal(3)
+        bs, ts = np.array([check_rng.normal()]), check_rng.uniform()
+        loss = lambda xs=xs, ws=ws, bs=bs, ts=ts: 0.5 * (1.0 / (1.0 + np.exp(-(ws @ xs + bs[0]))) - ts) ** 2
         dw, db = grads_fn(xs, ws.copy(), bs[0], ts)
         err = max(rel_error(dw, numerical_grad(loss, ws)), rel_error([db], numerical_grad(loss, bs)))
         if err > 1e-6:

@@ -202,11 +202,12 @@ checks("a zero gradient against a roundoff-sized estimate: 100 % wrong for a pla
 layer64 = nn.Linear(5, 3, rng=np.random.default_rng(0), dtype=np.float64)
 layer32 = nn.Linear(5, 3, rng=np.random.default_rng(0))
 xl, upstream = rng.standard_normal((4, 5)), rng.standard_normal((4, 3))
-for layer, xin, up, h in ((layer64, xl, upstream, 1e-5), (layer32, xl.astype(np.float32), upstream.astype(np.float32), 1e-3)):
+for layer, xin, up, h in ((layer64, xl, upstream, 1e-5),
+                          (layer32, xl.astype(np.float32), upstream.astype(np.float32), 1e-3)):
     layer.zero_grad()
     layer.forward(xin)
     layer.backward(up)
-    f = lambda: float(np.sum(layer.forward(xin) * up))
+    f = lambda layer=layer, xin=xin, up=up: float(np.sum(layer.forward(xin) * up))
     e = rel_error(layer.grads["W"], numerical_grad(f, layer.params["W"], h=h))
     print(f"Linear 5 -> 3 in {layer.params['W'].dtype}: relative error {e:.1e}")
     if layer is layer64:

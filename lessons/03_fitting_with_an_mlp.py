@@ -141,7 +141,7 @@ checks("without it, the step would be η(1 − β₁ᵗ)/√(1 − β₂ᵗ): 3.
 plt = pyplot()
 fig, axes = plt.subplots(1, 3, figsize=(14, 4))
 steps_axis = np.arange(1, len(results[("SGD", best["SGD"])][1]) + 1) * 100
-for (name, lr), (final, curve) in results.items():
+for (name, lr), (_final, curve) in results.items():
     if np.all(np.isfinite(curve)):
         axes[0].semilogy(steps_axis, curve, lw=2 if lr == best[name] else 0.8,
                          color="tab:orange" if name == "SGD" else "tab:blue", alpha=1 if lr == best[name] else 0.4,
@@ -197,7 +197,7 @@ def check_adam_update(update):
     reference = Adam(net, lr=3e-3)
     mine = {k: (p.copy(), np.zeros_like(p), np.zeros_like(p)) for k, p in net.params.items()}
     for step in range(1, 21):
-        for k, g in net.grads.items():
+        for g in net.grads.values():
             g[...] = rng.standard_normal(g.shape)
         reference.step()
         mine = {k: update(theta, net.grads[k], m, v, step, lr=3e-3) for k, (theta, m, v) in mine.items()}

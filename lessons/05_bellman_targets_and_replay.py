@@ -131,8 +131,9 @@ checks("with the flags mixed, the fixed point is a different problem's answer (t
 # network starts as a copy and follows by Polyak averaging θ′ ← τθ + (1 − τ)θ′ (`soft_update`).
 # Every gradient step samples 64 transitions, computes y with the target network, and takes one Adam
 # step on the mean squared error. The learning rate falls to 0 over the second half of the steps, so
-# that the numbers we compare are the fixed point and not the jitter of the last minibatches. `bootstrap_terminal=True` is the third mistake: ignoring d and
-# bootstrapping through the goal, from a cell whose value no transition ever taught the network.
+# that the numbers we compare are the fixed point and not the jitter of the last minibatches.
+# `bootstrap_terminal=True` is the third mistake: ignoring d and bootstrapping through the goal, from
+# a cell whose value no transition ever taught the network.
 
 # %%
 def fit_q(buffer, steps=4000, tau=0.05, lr=1e-3, gamma=GAMMA, seed=0, bootstrap_terminal=False, anneal=True,
@@ -259,10 +260,10 @@ ax1.set_title("what the critic learns from each buffer", fontsize=9)
 ax1.legend(fontsize=7)
 ax1.grid(alpha=0.3)
 for tau, colour in ((1.0, "tab:red"), (0.05, "tab:blue")):
+    label = "no target network (τ = 1)" if tau == 1.0 else "target network, τ = 0.05"
     for k, c in enumerate(curves[tau]):
         x_axis = np.arange(1, len(c) + 1) * 50
-        ax2.semilogy(x_axis, c, color=colour, lw=0.8, alpha=0.6,
-                     label=("no target network (τ = 1)" if tau == 1.0 else "target network, τ = 0.05") if k == 0 else None)
+        ax2.semilogy(x_axis, c, color=colour, lw=0.8, alpha=0.6, label=label if k == 0 else None)
 ax2.set_xlabel("gradient steps")
 ax2.set_ylabel("largest |Q − true Q| over 20 cells")
 ax2.set_title("a 20-cell corridor, γ = 0.98, four seeds each", fontsize=9)

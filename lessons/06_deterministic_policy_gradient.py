@@ -68,7 +68,8 @@ for k, p in actor.params.items():
     err = rel_error(actor.grads[k], numerical_grad(minus_J, p))
     worst = max(worst, err)
     print(f"   {k:4s} {p.shape!s:10s} relative error {err:.1e}")
-checks("the chain-rule gradient of every actor parameter matches finite differences", worst < 1e-6, f"worst {worst:.1e}")
+checks("the chain-rule gradient of every actor parameter matches finite differences",
+       worst < 1e-6, f"worst {worst:.1e}")
 
 # %% [markdown]
 # ## 4. One step of gradient ascent on J

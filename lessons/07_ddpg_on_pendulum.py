@@ -170,7 +170,8 @@ def belief_and_truth(n=10, seed=100):
 
 
 tuned = {k: v for k, v in preset("ddpg", "Pendulum-v1")["agent"].items() if FULL or k not in ("hidden", "batch_size")}
-checks("these are tinyrl/presets.py's Pendulum settings for DDPG" + ("" if FULL else ", but for the network and batch size"),
+checks("these are tinyrl/presets.py's Pendulum settings for DDPG"
+       + ("" if FULL else ", but for the network and batch size"),
        all(getattr(cfg, k) == v for k, v in tuned.items()))
 before = evaluate(policy, eval_env, episodes=10, seed=100).returns.mean()
 print(f"untrained greedy policy: {before:8.1f}")

@@ -44,7 +44,8 @@ checks = Checks("Lesson 8")
 # %%
 ddpg_source = inspect.getsource(DDPG.update).splitlines()
 td3_source = inspect.getsource(TD3.update).splitlines()
-diff = list(difflib.unified_diff(ddpg_source, td3_source, "ddpg.py: DDPG.update", "td3.py: TD3.update", n=1, lineterm=""))
+diff = list(difflib.unified_diff(ddpg_source, td3_source, "ddpg.py: DDPG.update", "td3.py: TD3.update",
+                                 n=1, lineterm=""))
 print("\n".join(diff))
 added = "\n".join(line for line in diff if line.startswith("+"))
 checks("the diff adds the min over two target critics (clipped double Q)", "np.minimum(q1_next, q2_next)" in added)
@@ -111,7 +112,8 @@ for step in range(1, STEPS + 1):
         for name, agent in agents.items():
             estimate, truth = estimate_and_truth(agent, states)
             log[name].append((step, estimate.mean(), truth.mean()))
-            line += f"   {name}: estimate {estimate.mean():7.1f}, true {truth.mean():7.1f}, bias {estimate.mean() - truth.mean():+6.1f}"
+            line += (f"   {name}: estimate {estimate.mean():7.1f}, true {truth.mean():7.1f}, "
+                     f"bias {estimate.mean() - truth.mean():+6.1f}")
         print(line)
 
 # %% [markdown]
@@ -159,7 +161,8 @@ ax.set_title("value estimates against the truth (Fujimoto et al. 2018, Fig. 1, o
 ax.legend(fontsize=8)
 ax.grid(alpha=0.3)
 ax_bias.axhline(0, color="k", lw=1)
-ax_bias.axvspan(log["TD3"][-max(2, len(log["TD3"]) // 4)][0], STEPS, color="grey", alpha=0.15, label="where 'settled' is measured")
+ax_bias.axvspan(log["TD3"][-max(2, len(log["TD3"]) // 4)][0], STEPS, color="grey", alpha=0.15,
+                label="where 'settled' is measured")
 ax_bias.set_ylim(-30, 60)
 ax_bias.set_xlabel("environment steps")
 ax_bias.set_ylabel("estimate − truth (cut at +60: both start far above)")

@@ -104,7 +104,8 @@ checks("exp(log π) integrates to 1 over (−1, 1)", abs(integral - 1) < 1e-4, f
 
 # %%
 with np.errstate(divide="ignore"):
-    first_zero = {dtype.__name__: float(next(u for u in np.arange(0, 30, 0.25, dtype=dtype) if 1 - np.tanh(u) ** 2 == 0))
+    first_zero = {dtype.__name__: float(next(u for u in np.arange(0, 30, 0.25, dtype=dtype)
+                                             if 1 - np.tanh(u) ** 2 == 0))
                   for dtype in (np.float32, np.float64)}
 print(f"1 − tanh²u is exactly 0 from u = {first_zero['float32']} in float32 and u = {first_zero['float64']} in float64")
 checks("1 − tanh²u rounds to 0 near u = 9 in float32 and u = 19 in float64",

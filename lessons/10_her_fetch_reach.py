@@ -149,7 +149,8 @@ checks("without HER, the same agent stalls: 10 % success or less, where it saw n
 plt = pyplot()
 fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.2))
 ax1.plot(achieved[:, 0], achieved[:, 1], "-", color="grey", lw=1)
-ax1.scatter(achieved[:, 0], achieved[:, 1], c=np.arange(len(achieved)), cmap="viridis", s=12, label="gripper, t = 0 … 50")
+ax1.scatter(achieved[:, 0], achieved[:, 1], c=np.arange(len(achieved)), cmap="viridis", s=12,
+            label="gripper, t = 0 … 50")
 ax1.plot(*goal[:2], "r*", ms=15, label="desired goal g (never reached)")
 ax1.plot(*achieved[-1, :2], "bX", ms=11, label="relabelled goal g′ = ag_T")
 ax1.add_patch(plt.Circle(goal[:2], 0.05, color="r", fill=False, ls="--"))
@@ -161,7 +162,8 @@ ax1.set_title("one random episode seen from above; circles: 5 cm", fontsize=9)
 ax1.legend(fontsize=7, loc="best")
 ax1.grid(alpha=0.3)
 for her, colour in (("future", "tab:blue"), ("none", "tab:red")):
-    ax2.plot(*success[her], "-o", color=colour, label="TD3 + HER ('future', k = 4)" if her == "future" else "TD3, plain replay")
+    ax2.plot(*success[her], "-o", color=colour,
+             label="TD3 + HER ('future', k = 4)" if her == "future" else "TD3, plain replay")
 ax2.axhline(zero_action, color="grey", ls=":", label="zero action")
 ax2.set_xlabel("environment steps")
 ax2.set_ylabel("greedy success rate, 20 episodes")

@@ -38,8 +38,8 @@ RESULTS = REPO / "results" / "td3-BipedalWalker-v3"
 # %%
 policy = load_policy(RESULTS)
 meta = policy.meta
-print(f"algorithm {meta['algo']}, environment {meta['env']}, actor sizes {meta['sizes']}, head '{meta.get('head', 'tanh')}', "
-      f"saved at step {meta.get('step')}")
+print(f"algorithm {meta['algo']}, environment {meta['env']}, actor sizes {meta['sizes']}, "
+      f"head '{meta.get('head', 'tanh')}', saved at step {meta.get('step')}")
 quote(type(policy).__call__)
 env = make_env("BipedalWalker-v3")
 obs, _ = env.reset(seed=100)
@@ -65,7 +65,8 @@ matches = np.isclose(result.returns, committed["returns"][:episodes], atol=1e-3)
 checks("on a fresh environment the policy scores what eval.json recorded, episode by episode",
        matches.mean() >= 0.95, f"{matches.sum()} of {episodes} to 3 decimals")
 checks("it walks: at least 95 % of these episodes return more than 300 (the README: 99 of 100)",
-       np.mean(result.returns > 300) >= 0.95, f"{np.sum(result.returns > 300)} of {episodes}, min {result.returns.min():.1f}")
+       np.mean(result.returns > 300) >= 0.95,
+       f"{np.sum(result.returns > 300)} of {episodes}, min {result.returns.min():.1f}")
 
 # %% [markdown]
 # *Fresh* matters. BipedalWalker keeps one Box2D world for its whole life and rebuilds the walker and
@@ -80,7 +81,8 @@ checks("on an environment with a history, the same seeds can give other returns 
        not np.allclose(used, result.returns[:5], atol=1e-3) and np.all(used > 300))
 
 random_rng = np.random.default_rng(0)
-random_returns = evaluate(lambda o: random_rng.uniform(-1, 1, 4), make_env("BipedalWalker-v3"), episodes=5, seed=committed["seed"]).returns
+random_returns = evaluate(lambda o: random_rng.uniform(-1, 1, 4), make_env("BipedalWalker-v3"),
+                          episodes=5, seed=committed["seed"]).returns
 print(f"for scale, uniformly random torques: {np.round(random_returns, 1)}")
 checks("random torques score below 0",
        np.all(random_returns < 0), f"max {random_returns.max():.1f}")
@@ -141,7 +143,8 @@ first_300 = int(steps[np.argmax(evals >= 300)])
 after = evals[steps > first_300]
 dip_step = int(steps[steps > first_300][np.argmin(after)])
 last = evals[-13:]
-print(f"first 10-episode evaluation ≥ 300 at step {first_300:,}; the worst after that {after.min():.1f} at step {dip_step:,}; "
+print(f"first 10-episode evaluation ≥ 300 at step {first_300:,}; "
+      f"the worst after that {after.min():.1f} at step {dip_step:,}; "
       f"{np.sum(last >= 300)} of the last 13 evaluations ≥ 300")
 checks("the curve: every evaluation is below 0 for the first 60k steps",
        np.all(evals[steps <= 60_000] < 0))

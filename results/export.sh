@@ -7,13 +7,14 @@
 # Each eval*.json also records "policy_sha256", the hash of the policy file it evaluated
 # (tinyrl.policy.policy_sha256), so tests/test_results.py can tell that policy from any other.
 # TINYRL: the tinyrl command (default: tinyrl on PATH); PYTHON: a Python that imports tinyrl (default:
-# the python beside that command, i.e. the same virtualenv).
+# the python beside that command, i.e. the same virtualenv); OUT: the folder to write (default
+# results/<algo>-<env>); PLOT=0: no curve.png / success.png (a sweep's runs share the sweep's plot).
 set -euo pipefail
 run=$1 seed=$2 episodes=${3:-100}
 tinyrl=${TINYRL:-tinyrl}
 python=${PYTHON:-$(dirname "$(command -v "$tinyrl")")/python}
 algo=$(python3 -c "import json,sys; c=json.load(open(sys.argv[1])); print(c['run']['algo'] + '-' + c['run']['env'])" "$run/config.json")
-out=$(dirname "$0")/$algo
+out=${OUT:-$(dirname "$0")/$algo}
 mkdir -p "$out"
 
 # record_hash EVAL_JSON POLICY_NPZ: put "policy_sha256" right after "policy" in the evaluation record
@@ -33,9 +34,11 @@ PY
 }
 
 cp "$run"/{config.json,progress.csv,episodes.csv,policy.npz,best_policy.npz} "$out"/
+if [ "${PLOT:-1}" != 0 ]; then
 "$tinyrl" plot "$run" --out "$out/curve.png" --title "$algo, seed $(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['run']['seed'])" "$run/config.json")"
 if head -1 "$run/progress.csv" | grep -q eval_success; then     # a goal task: the success-rate curve too
     "$tinyrl" plot "$run" --metric eval_success --out "$out/success.png" --title "$algo, seed $(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['run']['seed'])" "$run/config.json")"
+fi
 fi
 "$tinyrl" eval "$out" --episodes "$episodes" --seed "$seed" --out "$out/eval.json"
 record_hash "$out/eval.json" "$out/policy.npz"

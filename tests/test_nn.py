@@ -6,7 +6,7 @@ import pytest
 
 from tinyrl.gradcheck import GradcheckError, check_loss, check_module, rel_error
 from tinyrl.losses import huber_loss, mse_loss, policy_loss
-from tinyrl.nn import MLP, BatchNorm1d, LayerNorm, Linear, ReLU, Tanh, clone, hard_update, soft_update
+from tinyrl.nn import MLP, BatchNorm1d, LayerNorm, Linear, Module, ReLU, Tanh, clone, hard_update, soft_update
 
 F64 = np.float64
 TOL = 1e-6
@@ -217,6 +217,45 @@ def test_hard_and_soft_update_exact(rng):
     c = clone(src)
     c.params["0.W"] += 1
     assert not np.array_equal(c.params["0.W"], src.params["0.W"])     # a clone is independent
+
+
+def test_mlp_keeps_params_and_grads_in_one_buffer_and_clones_keep_their_own(rng):
+    """nn.pack: every parameter (and gradient) of an MLP is a view of one flat buffer, shared with the
+    layer that uses it; a clone (a target network) is tied to buffers of its own, not to the source's."""
+    net = MLP([3, 5, 4, 2], norm="batch", rng=rng, dtype=F64)
+    for mlp in (net, clone(net)):
+        assert mlp.flat_params.size == mlp.num_params() == sum(p.size for p in mlp.params.values())
+        for j, layer in enumerate(mlp.layers):
+            for k in layer.params:
+                assert layer.params[k] is mlp.params[f"{j}.{k}"] and layer.grads[k] is mlp.grads[f"{j}.{k}"]
+                assert np.shares_memory(layer.params[k], mlp.flat_params)
+                assert np.shares_memory(layer.grads[k], mlp.flat_grads)
+    c = clone(net)
+    np.testing.assert_array_equal(c.flat_params, net.flat_params)
+    assert not np.shares_memory(c.flat_params, net.flat_params)
+    c.flat_params += 1.0                                    # through the buffer, seen by the layers
+    np.testing.assert_array_equal(c.layers[0].params["W"], net.layers[0].params["W"] + 1.0)
+    c.forward(rng.standard_normal((6, 3)))
+    c.backward(np.ones((6, 2)))
+    assert np.any(c.flat_grads != 0) and not np.any(net.flat_grads)
+    c.zero_grad()
+    assert not np.any(c.flat_grads) and all(not np.any(g) for g in c.grads.values())
+
+
+def test_soft_update_of_packed_and_unpacked_modules_agree_with_buffers(rng):
+    """One operation on the flat buffer, plus the batch-norm running statistics one by one, gives the
+    same numbers as the array-by-array average of two unpacked modules."""
+    src, tgt = MLP([3, 4, 2], norm="batch", rng=rng, dtype=F64), MLP([3, 4, 2], norm="batch", rng=rng, dtype=F64)
+    src.forward(rng.standard_normal((8, 3)))                 # running statistics move away from 0 and 1
+    plain_src, plain_tgt = Module(), Module()                # the same arrays, not packed
+    for plain, mlp in ((plain_src, src), (plain_tgt, tgt)):
+        plain.params = {k: v.copy() for k, v in mlp.params.items()}
+        plain.buffers = {k: v.copy() for k, v in mlp.buffers.items()}
+    soft_update(tgt, src, 0.3)
+    soft_update(plain_tgt, plain_src, 0.3)
+    for k, v in plain_tgt.state.items():
+        np.testing.assert_array_equal(tgt.state[k], v)
+    assert not np.array_equal(tgt.buffers["1.running_mean"], np.zeros(4))
 
 
 def test_rel_error():

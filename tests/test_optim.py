@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tinyrl.nn import Linear
+from tinyrl.nn import MLP, Linear, Module, clone
 from tinyrl.optim import SGD, Adam
 
 
@@ -94,3 +94,31 @@ def test_optimiser_updates_the_module_arrays_in_place():
     lin.grads["W"][:] = 1.0
     Adam(lin).step()
     assert lin.params["W"] is W and np.all(W < Linear(3, 2, rng=np.random.default_rng(0)).params["W"])
+
+
+@pytest.mark.parametrize("wd", [0.0, 1e-2])
+def test_adam_on_one_packed_buffer_equals_adam_array_by_array(wd):
+    """An MLP's parameters live in one buffer (nn.pack) and Adam steps it as one array: the numbers
+    must be exactly those of stepping each array on its own, and the state must save per array."""
+    rng = np.random.default_rng(0)
+    net = MLP([3, 6, 2], rng=rng)                             # float32, packed
+    plain = Module()                                          # the same arrays, each on its own
+    plain.params = {k: v.copy() for k, v in net.params.items()}
+    plain.grads = {k: np.zeros_like(v) for k, v in net.grads.items()}
+    opt_net, opt_plain = Adam(net, lr=1e-2, weight_decay=wd), Adam(plain, lr=1e-2, weight_decay=wd)
+    assert len(opt_net.slots) == 1 and len(opt_plain.slots) == len(net.params)
+    for _ in range(5):
+        for k, g in net.grads.items():
+            g[...] = rng.standard_normal(g.shape)
+            plain.grads[k][...] = g
+        opt_net.step()
+        opt_plain.step()
+    for k in net.params:
+        np.testing.assert_array_equal(net.params[k], plain.params[k])
+    state = opt_net.state_dict()
+    assert state["m.0.W"].shape == net.params["0.W"].shape
+    for k, v in opt_plain.state_dict().items():
+        np.testing.assert_array_equal(state[k], v)
+    fresh = Adam(clone(net), lr=1e-2, weight_decay=wd)
+    fresh.load_state_dict(state)                              # per-array state into a packed optimiser
+    np.testing.assert_array_equal(fresh.slots[0][2], opt_net.slots[0][2])

@@ -14,9 +14,9 @@ import pytest
 import tinyrl
 from tinyrl.checkpoint import load_npz, save_npz
 from tinyrl.cli import main
+from tinyrl.envs import make_env
 from tinyrl.errors import TinyRLError
 from tinyrl.evaluate import evaluate
-from tinyrl.envs import make_env
 from tinyrl.train import RunConfig, build, new_run, train
 
 SMALL = {"hidden": [64, 64], "start_steps": 500, "batch_size": 128}
@@ -190,14 +190,14 @@ def test_eval_cli_prints_and_writes_json(tmp_path, capsys):
 
 def test_plot_one_and_several_runs(tmp_path):
     """The plot draws the data: read back from the figure, one run is exactly its points (and its ± std
-    band), several runs are each a thin line plus their mean and a band of mean ± 1.96 SE (numbers
-    written out here, not taken from tinyrl.plot); and the saved PNG shows each curve where the figure
+    band), several runs are each a thin line plus their mean and a Student-t band, mean ± t_{0.975, n−1}
+    SE (numbers written out here, not taken from tinyrl.plot); and the saved PNG shows each curve where the figure
     put it, in its colour."""
     import matplotlib.pyplot as plt
     from matplotlib.colors import to_rgb
     from matplotlib.image import imread
 
-    from tinyrl.plot import draw_runs, mean_band, plot_runs, read_curve
+    from tinyrl.plot import draw_runs, mean_ci_band, plot_runs, read_curve
 
     def write_run(name, header, rows):
         d = tmp_path / name
@@ -229,7 +229,8 @@ def test_plot_one_and_several_runs(tmp_path):
     np.testing.assert_allclose(lower, [0.5, 1.75, 2.0])
     np.testing.assert_allclose(upper, [1.5, 2.25, 4.0])
     plt.close(fig)
-    # two runs: each as a thin line, the mean [2, 3, 4] thick, the band mean ± 1.96 · std([1, 3]) / √2
+    # two runs: each as a thin line, the mean [2, 3, 4] thick, the band mean ± t_{0.975, 1} · std([1, 3]) / √2
+    # with t_{0.975, 1} = 12.706 (the t table, 1 degree of freedom): two seeds say very little
     fig = draw_runs([r0, r1])
     assert len(fig.axes[0].lines) == 3, "two runs: expected a thin line each and their mean"
     thin0, thin1, mean_line = fig.axes[0].lines
@@ -238,14 +239,15 @@ def test_plot_one_and_several_runs(tmp_path):
     np.testing.assert_array_equal(mean_line.get_xdata(), [10, 20, 30])
     np.testing.assert_allclose(mean_line.get_ydata(), [2, 3, 4])
     assert mean_line.get_linewidth() > thin0.get_linewidth()
-    half = 1.96 * np.std([1, 3], ddof=1) / np.sqrt(2)                                 # = 1.96
+    half = 12.7062 * np.std([1, 3], ddof=1) / np.sqrt(2)                              # = 12.706
     lower, upper = band_edges(fig.axes[0].collections[0], [10, 20, 30])
-    np.testing.assert_allclose(lower, np.array([2, 3, 4]) - half)
-    np.testing.assert_allclose(upper, np.array([2, 3, 4]) + half)
+    np.testing.assert_allclose(lower, np.array([2, 3, 4]) - half, rtol=1e-5)
+    np.testing.assert_allclose(upper, np.array([2, 3, 4]) + half, rtol=1e-5)
+    assert fig.axes[0].collections[0].get_label() == "95 % CI, Student t, n = 2"
     plt.close(fig)
-    grid, mean, half_width = mean_band([read_curve(r0), read_curve(r1)])
+    grid, mean, half_width, _ = mean_ci_band([read_curve(r0), read_curve(r1)])
     np.testing.assert_allclose(mean, [2, 3, 4])
-    np.testing.assert_allclose(half_width, half)
+    np.testing.assert_allclose(half_width, half, rtol=1e-5)
 
     # the PNG that plot_runs writes: the pixel where the figure maps a data point has the curve's colour
     def pixel_colours(runs, png, points):

@@ -36,6 +36,10 @@ class Module:
         self.grads: dict[str, np.ndarray] = {}
         self.buffers: dict[str, np.ndarray] = {}
         self.training = True
+        # Set by modules that keep all their parameters (and gradients) in one contiguous buffer, the
+        # dict entries being views of it (an MLP does, see `pack`); None otherwise.
+        self.flat_params: np.ndarray | None = None
+        self.flat_grads: np.ndarray | None = None
 
     def forward(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
@@ -48,6 +52,9 @@ class Module:
         return self.forward(*args)
 
     def zero_grad(self) -> None:
+        if self.flat_grads is not None:
+            self.flat_grads.fill(0.0)                          # every gradient at once: they are views
+            return
         for g in self.grads.values():
             g.fill(0.0)
 
@@ -261,6 +268,27 @@ NORMS = {"batch": BatchNorm1d, "layer": LayerNorm}
 
 
 # ----------------------------------------------------------------------------------------------------
+# One buffer for many arrays
+# ----------------------------------------------------------------------------------------------------
+def pack(arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """Move the arrays of a dict into one contiguous 1-D buffer and return it; each entry becomes a view
+    of its slice, with the same shape and values, so code that uses ``arrays[k]`` does not change.
+
+    Why: an MLP holds 2 arrays per layer, and an optimiser step is ~13 NumPy operations per array. On
+    one buffer it is ~13 operations in all, over the same numbers — PyTorch's "foreach"/"fused" Adam
+    exists for the same reason. Adam, ``soft_update`` and ``zero_grad`` use ``module.flat_params`` /
+    ``module.flat_grads`` when a module has them. In-place writes (``W[...] = …``, ``W += …``) keep
+    the link; rebinding a dict entry to a new array would break it.
+    """
+    flat = np.concatenate([a.ravel() for a in arrays.values()])
+    offset = 0
+    for k, a in arrays.items():
+        arrays[k] = flat[offset:offset + a.size].reshape(a.shape)
+        offset += a.size
+    return flat
+
+
+# ----------------------------------------------------------------------------------------------------
 # MLP
 # ----------------------------------------------------------------------------------------------------
 class MLP(Module):
@@ -310,11 +338,30 @@ class MLP(Module):
                 self.layers.append(ACTIVATIONS[activation]())
             elif output_activation is not None:
                 self.layers.append(ACTIVATIONS[output_activation]())
-        # One flat view of every layer's arrays, by reference: "3.W" is the W of self.layers[3].
+        self._gather()
+
+    def _gather(self) -> None:
+        """One dict of every layer's arrays, by reference ("3.W" is the W of self.layers[3]); the
+        parameters and the gradients each packed into one buffer (`pack`), the layers' own dict entries
+        pointed at the same views."""
+        self.params, self.grads, self.buffers = {}, {}, {}
         for j, layer in enumerate(self.layers):
             for name in ("params", "grads", "buffers"):
                 for k, v in getattr(layer, name).items():
                     getattr(self, name)[f"{j}.{k}"] = v
+        self.flat_params, self.flat_grads = pack(self.params), pack(self.grads)
+        for j, layer in enumerate(self.layers):
+            for k in layer.params:
+                layer.params[k], layer.grads[k] = self.params[f"{j}.{k}"], self.grads[f"{j}.{k}"]
+
+    def __deepcopy__(self, memo) -> MLP:
+        """A deep copy copies each view into an array of its own; tie the copy's arrays into its own
+        two buffers again (`clone` makes target networks this way)."""
+        new = self.__class__.__new__(self.__class__)
+        memo[id(self)] = new
+        new.__dict__.update({k: copy.deepcopy(v, memo) for k, v in self.__dict__.items()})
+        new._gather()
+        return new
 
     def train(self, mode: bool = True) -> MLP:
         self.training = mode
@@ -361,7 +408,12 @@ def hard_update(target: Module, source: Module) -> None:
 
 def soft_update(target: Module, source: Module, tau: float) -> None:
     """Polyak averaging θ′ ← τ θ + (1 − τ) θ′, in place, parameters and buffers (running statistics)."""
-    src = source.state
-    for k, t in target.state.items():
+    if target.flat_params is not None and source.flat_params is not None:
+        pairs = [(target.flat_params, source.flat_params)]     # every parameter in one operation (`pack`)
+        pairs += [(t, source.buffers[k]) for k, t in target.buffers.items()]
+    else:
+        src = source.state
+        pairs = [(t, src[k]) for k, t in target.state.items()]
+    for t, s in pairs:
         t *= 1.0 - tau
-        t += tau * src[k]
+        t += tau * s

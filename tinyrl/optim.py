@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .nn import pack
+
 if TYPE_CHECKING:
     from .nn import Module
 
@@ -55,6 +57,12 @@ class Adam:
         self.m = {k: np.zeros_like(p) for k, p in self.params.items()}
         self.v = {k: np.zeros_like(p) for k, p in self.params.items()}
         self.t = 0
+        # (θ, g, m, v) per array; when the module keeps its parameters in one buffer (an MLP, see
+        # nn.pack), m and v get one too and the whole step runs on the four buffers at once.
+        if getattr(module, "flat_params", None) is not None:
+            self.slots = [(module.flat_params, module.flat_grads, pack(self.m), pack(self.v))]
+        else:
+            self.slots = [(p, self.grads[k], self.m[k], self.v[k]) for k, p in self.params.items()]
 
     # A parameter whose gradient is exactly 0 for a while (a dead ReLU unit) has m shrink by β1 every
     # step; after a few hundred steps it reaches float32's subnormal range (< 1.2e-38), where x86
@@ -69,8 +77,7 @@ class Adam:
         b1, b2 = self.beta1, self.beta2
         bias_correction1 = 1.0 - b1 ** self.t
         bias_correction2 = 1.0 - b2 ** self.t
-        for k, theta in self.params.items():
-            g, m, v = self.grads[k], self.m[k], self.v[k]
+        for theta, g, m, v in self.slots:
             if self.weight_decay:
                 g = g + self.weight_decay * theta
             m *= b1

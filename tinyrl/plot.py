@@ -1,7 +1,7 @@
-"""Learning curves: one run as a line; several runs (seeds) as their mean and a 95 % band, μ ± 1.96 SE
-with SE = s / √runs: the normal-approximation confidence interval of the mean curve, which narrows as
-runs are added; each run is drawn too, as a thin line. matplotlib is imported here only, so
-training never needs it."""
+"""Learning curves: one run as a line; several runs (seeds) as their mean and a 95 % confidence band,
+x̄ ± q · SE with SE = s / √runs (s with n − 1) and q = t_{0.975, n−1} below 30 runs, 1.96 from 30 on
+(``tinyrl.stats.interval95``; the legend names which); each run is drawn too, as a thin line.
+matplotlib is imported here only, so training never needs it."""
 
 from __future__ import annotations
 
@@ -58,24 +58,12 @@ def _has_column(run_dir: str | os.PathLike, name: str) -> bool:
         return name in (csv.DictReader(f).fieldnames or [])
 
 
-def mean_band(curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Runs on a common step grid (the steps all runs reached): -> steps, mean, half-width 1.96·SE."""
-    common = sorted(set.intersection(*(set(s.tolist()) for s, _ in curves)))
-    if not common:
-        raise TinyRLError("the runs share no logged step; were they evaluated at the same interval?")
-    grid = np.array(common)
-    table = np.stack([v[np.searchsorted(s, grid)] for s, v in curves])     # (runs, steps)
-    mean = table.mean(axis=0)
-    se = table.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else np.zeros_like(mean)
-    return grid, mean, 1.96 * se
-
-
 def draw_runs(runs: Sequence[str | os.PathLike], metric: str = "eval_mean", title: str | None = None) -> Figure:
     """The learning-curve figure of one run or several, not yet saved (``plot_runs`` saves it).
 
     One run: its curve, and for eval_mean a band of ± the evaluation episodes' std where progress.csv
-    has eval_std. Several: each run as a thin line, their mean (``mean_band``) as a thick one with the
-    95 % band around it. The caller closes the figure (``matplotlib.pyplot.close(fig)``).
+    has eval_std. Several: each run as a thin line, their mean (``mean_ci_band``) as a thick one with
+    the 95 % band around it. The caller closes the figure (``matplotlib.pyplot.close(fig)``).
     """
     import matplotlib
     matplotlib.use("Agg")
@@ -92,9 +80,9 @@ def draw_runs(runs: Sequence[str | os.PathLike], metric: str = "eval_mean", titl
     else:
         for s, v in curves:
             ax.plot(s, v, lw=0.6, alpha=0.35, color="tab:blue")
-        grid, mean, half = mean_band(curves)
+        grid, mean, half, label = mean_ci_band(curves)
         ax.plot(grid, mean, lw=2, color="tab:blue", label=f"mean of {len(curves)} runs")
-        ax.fill_between(grid, mean - half, mean + half, alpha=0.25, color="tab:blue", label="95 % band (±1.96 SE)")
+        ax.fill_between(grid, mean - half, mean + half, alpha=0.25, color="tab:blue", label=label)
     ax.set_xlabel("environment steps")
     ax.set_ylabel({"eval_mean": "greedy evaluation return",
                    "eval_success": "greedy success rate"}.get(metric, metric))
@@ -138,8 +126,8 @@ def is_sweep(path: str | os.PathLike) -> bool:
 
 
 def mean_ci_band(curves: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
-    """Runs on their common step grid, as ``mean_band``, but with the band that suits the number of runs
-    n at each step: x̄ ± t_{0.975, n−1} · SE below 30 runs, x̄ ± 1.96 SE from 30 on
+    """Runs on their common step grid (the steps all of them logged), with the band that suits the
+    number of runs n at each step: x̄ ± t_{0.975, n−1} · SE below 30 runs, x̄ ± 1.96 SE from 30 on
     (``tinyrl.stats.interval95``); -> steps, mean, half-width (NaN for one run), the band's label."""
     from .stats import band_label, interval95
 

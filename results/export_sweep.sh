@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Copy a finished sweep into results/<sweep folder name>/ and evaluate every run greedily on fresh episodes.
+#   results/export_sweep.sh SWEEP_DIR EVAL_SEED [EPISODES]
+# Per run (SETTING/sN/): what results/export.sh writes for one run, without its plot — config.json
+#   progress.csv episodes.csv policy.npz best_policy.npz eval.json eval_best.json (with policy_sha256) —
+#   and, when `tinyrl sweep-eval` found one, the first kept snapshot that passed, snapshots/policy-STEP.npz.
+# For the sweep: sweep.json summary.md summary.json curve.png, and baseline.json / snapshot_eval.json
+#   when they exist. Run `tinyrl plot SWEEP_DIR` (and sweep-eval) first: the summary is copied, not made.
+set -euo pipefail
+sweep=${1%/} seed=$2 episodes=${3:-100}
+here=$(dirname "$0")
+out=$here/$(basename "$sweep")
+mkdir -p "$out"
+for run in "$sweep"/*/s*/; do
+    run=${run%/}
+    rel=${run#"$sweep"/}
+    OUT="$out/$rel" PLOT=0 "$here/export.sh" "$run" "$seed" "$episodes"
+done
+cp "$sweep"/{sweep.json,summary.md,summary.json,curve.png} "$out"/
+for f in baseline.json snapshot_eval.json; do
+    if [ -f "$sweep/$f" ]; then cp "$sweep/$f" "$out"/; fi
+done
+if [ -f "$sweep/snapshot_eval.json" ]; then          # the first passing snapshot of each run
+    python3 - "$sweep" "$out" <<'PY'
+import json, shutil, sys
+from pathlib import Path
+sweep, out = Path(sys.argv[1]), Path(sys.argv[2])
+for name, run in json.loads((sweep / "snapshot_eval.json").read_text())["runs"].items():
+    if run["first_step"] is not None:
+        snap = Path("snapshots") / f"policy-{run['first_step']}.npz"
+        (out / name / "snapshots").mkdir(exist_ok=True)
+        shutil.copy2(sweep / name / snap, out / name / snap)
+PY
+fi
