@@ -291,6 +291,51 @@ def test_exploration_uses_random_actions_first_then_policy_plus_noise():
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_random_eps_takes_uniform_actions_at_that_rate_after_the_warm_up(algo):
+    """random_eps = 0.3: about 30 % of the post-warm-up actions are uniform draws, the rest μ(s) exactly
+    (σ = 0); random_eps = 0 (the default) draws nothing extra, so the generator's stream is unchanged."""
+    agent = make_agent(algo, dtype=np.float32, start_steps=0, noise_sigma=0.0, noise="gaussian", random_eps=0.3,
+                       batch_size=10_000, buffer_size=10_000)     # no gradient step: μ stays fixed
+    runner = EnvRunner(ToyEnv(trunc_at=1000), seed=0)
+    greedy = []
+    for _ in range(2000):
+        mu = agent.act_greedy(runner.obs)
+        agent.train_step(runner)
+        greedy.append(np.allclose(agent.buffer.action[len(agent.buffer) - 1], mu, rtol=0, atol=1e-7))
+    random_fraction = 1 - np.mean(greedy)
+    assert abs(random_fraction - 0.3) < 0.04, random_fraction     # 4 binomial sd of 2,000 draws ≈ 0.041
+    plain, zero = (make_agent(algo, dtype=np.float32, start_steps=0, noise="gaussian", batch_size=10_000, **kw)
+                   for kw in ({}, {"random_eps": 0.0}))
+    for agent in (plain, zero):
+        runner = EnvRunner(ToyEnv(trunc_at=1000), seed=0)
+        for _ in range(50):
+            agent.train_step(runner)
+    np.testing.assert_array_equal(plain.buffer.action[:50], zero.buffer.action[:50])
+    assert plain.rng.bit_generator.state == zero.rng.bit_generator.state
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_target_is_clipped_into_target_min_max_when_set(algo, monkeypatch):
+    """HER's clip_return: y = clip(r + γ(1 − d) Q′, target_min, target_max); unset, y is not clipped."""
+    b = fixed_batch(5, terminated=np.zeros((N, 1), bool))
+    agent = make_agent(algo)
+    noise = prepare(agent, b)
+    unclipped = target_y(agent, b, noise)
+    lo, hi = np.quantile(unclipped, [0.25, 0.75])                 # bounds that bite on both sides
+    assert np.array_equal(targets_seen_by_the_critic_loss(agent, monkeypatch)[0], unclipped)
+    agent = make_agent(algo, target_min=float(lo), target_max=float(hi))
+    noise = prepare(agent, b)
+    expected = np.clip(target_y(agent, b, noise), lo, hi)          # before update() moves the targets
+    y = targets_seen_by_the_critic_loss(agent, monkeypatch)[0]
+    np.testing.assert_allclose(y, expected, rtol=1e-12)
+    assert (y == lo).sum() >= 3 and (y == hi).sum() >= 3
+    with pytest.raises(ValueError, match="target_min = 0, target_max = -1"):
+        AGENTS[algo][1].from_dict({"target_min": 0, "target_max": -1})
+    with pytest.raises(ValueError, match="random_eps = 1.5"):
+        AGENTS[algo][1].from_dict({"random_eps": 1.5})
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
 def test_agent_state_roundtrip_continues_identically(algo):
     a = make_agent(algo, dtype=np.float32, start_steps=10)
     env_a = EnvRunner(ToyEnv(), seed=0)

@@ -133,3 +133,45 @@ def test_results_folders_are_complete():
         for name in ("config.json", "progress.csv", "episodes.csv", "policy.npz", "best_policy.npz",
                      "curve.png", "eval.json", "eval_best.json"):
             assert (folder / name).is_file(), f"{folder.name}/{name} is missing"
+
+
+# ---- sweeps: results/sweep-<algo>-<env>/<setting>/s<seed>/, written by results/export_sweep.sh ----------
+SWEEP_RUNS = sorted(p.parent for p in (Path(__file__).parent.parent / "results").glob("sweep-*/*/s*/eval.json"))
+SWEEP_PAIRS = [(run, which) for run in SWEEP_RUNS for which in RECORDS]
+SWEEP_EPISODES = 2                             # re-run episodes per record: many records, the same checks
+
+
+@pytest.mark.parametrize("run,which", SWEEP_PAIRS,
+                         ids=[f"{r.parent.parent.name}/{r.parent.name}/{r.name}/{w}" for r, w in SWEEP_PAIRS])
+def test_committed_sweep_evaluation_is_of_its_run_and_reproduces(run, which):
+    """Each seed of a committed sweep: its record evaluated the policy beside it (hash), that policy was
+    trained by the sweep's algorithm on its environment with the folder's seed, and re-running it gives
+    the record's first episodes."""
+    sweep = json.loads((run.parent.parent / "sweep.json").read_text())
+    record, policy = load_record(run, which), run / RECORDS[which]
+    name = f"{run.parent.parent.name}/{run.parent.name}/{run.name}/{which}"
+    check_identity(policy, record, name)
+    meta, config = load_policy(policy).meta, json.loads((run / "config.json").read_text())
+    assert (meta["algo"], meta["env"]) == (config["run"]["algo"], config["run"]["env"]) == (sweep["algo"], sweep["env"])
+    assert run.name == f"s{config['run']['seed']}" and config["run"]["seed"] in sweep["seeds"]
+    assert record["episodes"] == len(record["returns"]) == 100
+    check_returns(rerun(policy, record["env"], record["seed"], SWEEP_EPISODES), record, name)
+
+
+def test_committed_sweeps_are_complete():
+    """Every seed that the sweep's summary counts as finished is committed with its policies and records
+    (a sweep still running elsewhere may be committed with its finished seeds only; its summary then
+    says which are not)."""
+    sweeps = sorted({run.parent.parent for run in SWEEP_RUNS})
+    assert sweeps, "no committed sweeps"
+    for sweep_dir in sweeps:
+        for name in ("sweep.json", "summary.md", "summary.json", "curve.png"):
+            assert (sweep_dir / name).is_file(), f"{sweep_dir.name}/{name} is missing"
+        sweep, summary = (json.loads((sweep_dir / n).read_text()) for n in ("sweep.json", "summary.json"))
+        finished = [row for setting in summary["settings"] for row in setting["seeds"] if row.get("finished")]
+        assert finished, f"{sweep_dir.name}: its summary counts no finished run"
+        for row in finished:
+            assert row["seed"] in sweep["seeds"]
+            for name in ("config.json", "progress.csv", "episodes.csv", "policy.npz", "best_policy.npz",
+                         "eval.json", "eval_best.json"):
+                assert (sweep_dir / row["run"] / name).is_file(), f"{sweep_dir.name}/{row['run']}/{name} is missing"

@@ -222,6 +222,15 @@ class DeterministicConfig(AgentConfig):
     """Env steps over which σ decays (used only with noise_sigma_final)."""
     actor_norm: str | None = None
     """Normalisation before each hidden activation of the actor: None, "batch" or "layer"."""
+    random_eps: float = 0.0
+    """After the warm-up, the probability of taking a uniform random action instead of μ(s) + ε at an
+    env step. The HER paper explores its Fetch tasks this way (Andrychowicz et al. 2017,
+    arXiv:1707.01495, appendix: 20 % random actions; its code, openai/baselines ``her``, uses 30 %)."""
+    target_min: float | None = None
+    """If set, the critic's target y is clipped from below to it (and from above to target_max):
+    the returns the rewards allow. For rewards in [−1, 0], [−1/(1 − γ), 0] — HER's ``clip_return``."""
+    target_max: float | None = None
+    """See target_min."""
 
     VALID = {
         **AgentConfig.VALID,
@@ -230,7 +239,23 @@ class DeterministicConfig(AgentConfig):
         "noise_sigma_final": number(0, nullable=True),
         "noise_decay_steps": integer(1),
         "actor_norm": choice("batch", "layer", nullable=True),
+        "random_eps": number(0, 1),
+        "target_min": number(nullable=True),
+        "target_max": number(nullable=True),
     }
+
+    def check_relations(self) -> None:
+        super().check_relations()
+        if self.target_min is not None and self.target_max is not None and self.target_min >= self.target_max:
+            raise ValueError(f"invalid settings target_min = {self.target_min:g}, target_max = {self.target_max:g}: "
+                             "the lower bound of the target must be below the upper one")
+
+
+def clip_target(y: np.ndarray, cfg: DeterministicConfig) -> np.ndarray:
+    """y clipped into [target_min, target_max] when either bound is set, else y itself.   (N, 1)"""
+    if cfg.target_min is None and cfg.target_max is None:
+        return y
+    return np.clip(y, cfg.target_min, cfg.target_max)
 
 
 def exploration_noise(cfg: DeterministicConfig, act_dim: int, rng: np.random.Generator) -> GaussianNoise | OUNoise:

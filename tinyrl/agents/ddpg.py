@@ -30,6 +30,8 @@ the tags ``# [n]`` below cite these lines):
 │   (TD3's paper, arXiv:1802.09477, found OU noise no better) and a linearly decaying σ are options.   │
 │ • The exploratory action is clipped to [−1, 1]; actions live there and the runner rescales them.     │
 │ • "Minimizing the loss" in [12] and the ascent in [13] are one Adam step each.                       │
+│ • Optional, off by default, from the HER paper's Fetch settings: with probability ``random_eps``     │
+│   a uniform random action after the warm-up too; y clipped into [``target_min``, ``target_max``].    │
 │ • Minibatches are drawn uniformly with replacement.                                                  │
 │ • Episode resets and the move s_t ← s_{t+1} happen in tinyrl.envs.EnvRunner, shared by every agent.  │
 └──────────────────────────────────────────────────────────────────────────────────────────────────────┘
@@ -47,7 +49,7 @@ from ..buffers import ReplayBuffer
 from ..losses import mse_loss, policy_loss
 from ..nn import MLP, clone, soft_update
 from ..optim import Adam
-from .base import Agent, DeterministicConfig, exploration_noise
+from .base import Agent, DeterministicConfig, clip_target, exploration_noise
 
 if TYPE_CHECKING:
     from ..envs import EnvRunner
@@ -105,8 +107,8 @@ class DDPG(Agent):
         if env.new_episode:
             self.noise.reset()
         obs = env.obs
-        # [7] a_t = μ(s_t|θ^μ) + N_t  — uniform random actions before start_steps (see the box)
-        if t < cfg.start_steps:
+        # [7] a_t = μ(s_t|θ^μ) + N_t  — uniform random before start_steps, or at rate random_eps (box)
+        if t < cfg.start_steps or (cfg.random_eps > 0 and self.rng.random() < cfg.random_eps):
             action = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
         else:
             action = np.clip(self.act_greedy(obs) + self.noise.sample(t), -1.0, 1.0)
@@ -130,6 +132,7 @@ class DDPG(Agent):
         next_action = self.actor_target.forward(b.next_obs)                   # μ′(s′): (N, act_dim)
         q_next = self.critic_target.forward(b.next_obs, next_action)          # (N, 1)
         y = b.reward + cfg.gamma * (1.0 - b.terminated) * q_next
+        y = clip_target(y, cfg)                    # into [target_min, target_max] if set (see the box)
 
         # [12] θ^Q ← θ^Q − η ∇ N⁻¹ Σ_i (y_i − Q(s_i, a_i|θ^Q))²   (one Adam step)
         q = self.critic.forward(b.obs, b.action)                              # (N, 1)

@@ -35,6 +35,8 @@ smoothing (the clipped noise in [9]), delayed policy and target updates ([12]).
 │ • "t mod d" counts gradient steps, not env steps (the same when one follows the other).              │
 │ • Actions live in [−1, 1]; the runner rescales them to the environment's bounds.                     │
 │ • Each "argmin" in [11] is one Adam step on the minibatch loss, as in the paper's code.              │
+│ • Optional, off by default, from the HER paper's Fetch settings: with probability ``random_eps``     │
+│   a uniform random action after the warm-up too; y clipped into [``target_min``, ``target_max``].    │
 │ • Minibatches are drawn uniformly with replacement.                                                  │
 │ • Episode resets and the move s ← s′ happen in tinyrl.envs.EnvRunner, shared by every agent.         │
 └──────────────────────────────────────────────────────────────────────────────────────────────────────┘
@@ -53,7 +55,7 @@ from ..losses import mse_loss, policy_loss
 from ..nn import MLP, clone, soft_update
 from ..noise import GaussianNoise
 from ..optim import Adam
-from .base import Agent, DeterministicConfig, exploration_noise, integer, number
+from .base import Agent, DeterministicConfig, clip_target, exploration_noise, integer, number
 
 if TYPE_CHECKING:
     from ..envs import EnvRunner
@@ -121,8 +123,8 @@ class TD3(Agent):
         if env.new_episode:
             self.noise.reset()
         obs = env.obs
-        # [5] a = π_φ(s) + ε, ε ~ N(0, σ)  — uniform random actions before start_steps (see the box)
-        if t < cfg.start_steps:
+        # [5] a = π_φ(s) + ε, ε ~ N(0, σ)  — uniform random before start_steps, or at rate random_eps (box)
+        if t < cfg.start_steps or (cfg.random_eps > 0 and self.rng.random() < cfg.random_eps):
             action = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
         else:
             action = np.clip(self.act_greedy(obs) + self.noise.sample(t), -1.0, 1.0)
@@ -150,6 +152,7 @@ class TD3(Agent):
         q1_next = self.critic1_target.forward(b.next_obs, next_action)        # (N, 1)
         q2_next = self.critic2_target.forward(b.next_obs, next_action)        # (N, 1)
         y = b.reward + cfg.gamma * (1.0 - b.terminated) * np.minimum(q1_next, q2_next)
+        y = clip_target(y, cfg)                    # into [target_min, target_max] if set (see the box)
 
         # [11] θi ← θi − η ∇_θi N⁻¹ Σ (y − Q_θi(s, a))²,  i = 1, 2   (one Adam step each)
         q1 = self.critic1.forward(b.obs, b.action)                            # (N, 1)
