@@ -26,9 +26,10 @@ import json, shutil, sys
 from pathlib import Path
 sweep, out = Path(sys.argv[1]), Path(sys.argv[2])
 for name, run in json.loads((sweep / "snapshot_eval.json").read_text())["runs"].items():
-    if run["first_step"] is not None:
-        snap = Path("snapshots") / f"policy-{run['first_step']}.npz"
+    if run["first_step"] is not None:             # snapshots/policy-STEP.npz, STEP zero-padded
+        snap, = (p for p in (sweep / name / "snapshots").glob("policy-*.npz")
+                 if int(p.stem.split("-")[1]) == run["first_step"])
         (out / name / "snapshots").mkdir(exist_ok=True)
-        shutil.copy2(sweep / name / snap, out / name / snap)
+        shutil.copy2(snap, out / name / "snapshots" / snap.name)
 PY
 fi
