@@ -29,15 +29,17 @@ def best_time(fn, repeats=7, number=50, warmup=20):
 
 
 def best_times(fns: dict, rounds=7, number=25, warmup=10) -> dict:
-    """Seconds per call of each function, timed in turns: every round times `number` calls of each in
-    the same order, and each keeps its best round. Taking turns means a disturbance on a shared machine
+    """Seconds per call of each function, timed in turns: every round times `number` calls of each (the
+    order rotating from round to round), and each keeps its best round. Taking turns means a disturbance on a shared machine
     (another process, a frequency change) hits every contender alike, so their ratios stay fair."""
     for fn in fns.values():
         for _ in range(warmup):
             fn()
     best = dict.fromkeys(fns, float("inf"))
-    for _ in range(rounds):
-        for name, fn in fns.items():
+    names = list(fns)
+    for r in range(rounds):
+        for name in names[r % len(names):] + names[:r % len(names)]:     # each round starts one further on
+            fn = fns[name]
             t0 = time.perf_counter()
             for _ in range(number):
                 fn()

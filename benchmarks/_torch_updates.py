@@ -11,13 +11,14 @@ CleanRL style (``tuned=False``): the update as CleanRL writes it (vwxyzjn/cleanr
     the next critic step); the Polyak average written ``θ′.copy_(τ θ + (1 − τ) θ′)``; actions scaled by
     an action_scale/action_bias buffer; SAC's actor with separate mean and log σ layers, α updated from
     a fresh no-grad sample of log π, and CleanRL's delayed SAC actor (every 2nd step, two actor steps).
-Tuned (``tuned=True``): the same maths with what PyTorch offers for speed: fused Adam, the critics
-    frozen (``requires_grad_(False)``) during the actor step so no critic gradient is computed, one
-    foreach ``lerp_`` for every Polyak average, gradients set to None rather than zeroed, no action
-    rescaling (the walker's bounds are ±1), SAC's α from the actor step's own log π.
+Tuned (``tuned=True``): what PyTorch offers for speed: fused Adam, the critics frozen
+    (``requires_grad_(False)``) during the actor step so no critic gradient is computed, one foreach
+    ``lerp_`` for every Polyak average, no action rescaling (the walker's bounds are ±1); and SAC's
+    actor and α once per step, α from the actor step's own log π — as tinyrl does (CleanRL draws a
+    fresh sample for it, one more actor forward).
 
-Timed in pairs of calls, so every timed pair holds one delayed actor step of TD3 and two SAC actor
-steps (CleanRL) or two (tinyrl, tuned: one per step).
+Each timed call is a pair of updates, so it holds the same work in every contender: one TD3 actor
+step; two SAC actor steps (CleanRL: both on the second update; tuned and tinyrl: one per update).
 """
 
 import copy

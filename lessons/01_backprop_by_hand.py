@@ -239,7 +239,10 @@ def check_sigmoid_neuron(grads_fn):
     for _ in range(5):
         xs, ws = check_rng.standard_normal(3), check_rng.standard_normal(3)
         bs, ts = np.array([check_rng.normal()]), check_rng.uniform()
-        loss = lambda xs=xs, ws=ws, bs=bs, ts=ts: 0.5 * (1.0 / (1.0 + np.exp(-(ws @ xs + bs[0]))) - ts) ** 2
+
+        def loss(xs=xs, ws=ws, bs=bs, ts=ts):   # this draw's arrays (numerical_grad nudges ws and bs in place)
+            return 0.5 * (1.0 / (1.0 + np.exp(-(ws @ xs + bs[0]))) - ts) ** 2
+
         dw, db = grads_fn(xs, ws.copy(), bs[0], ts)
         err = max(rel_error(dw, numerical_grad(loss, ws)), rel_error([db], numerical_grad(loss, bs)))
         if err > 1e-6:

@@ -207,7 +207,10 @@ for layer, xin, up, h in ((layer64, xl, upstream, 1e-5),
     layer.zero_grad()
     layer.forward(xin)
     layer.backward(up)
-    f = lambda layer=layer, xin=xin, up=up: float(np.sum(layer.forward(xin) * up))
+
+    def f(layer=layer, xin=xin, up=up):           # this pass's layer and data, bound now
+        return float(np.sum(layer.forward(xin) * up))
+
     e = rel_error(layer.grads["W"], numerical_grad(f, layer.params["W"], h=h))
     print(f"Linear 5 -> 3 in {layer.params['W'].dtype}: relative error {e:.1e}")
     if layer is layer64:

@@ -35,10 +35,12 @@ PY
 
 cp "$run"/{config.json,progress.csv,episodes.csv,policy.npz,best_policy.npz} "$out"/
 if [ "${PLOT:-1}" != 0 ]; then
-"$tinyrl" plot "$run" --out "$out/curve.png" --title "$algo, seed $(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['run']['seed'])" "$run/config.json")"
-if head -1 "$run/progress.csv" | grep -q eval_success; then     # a goal task: the success-rate curve too
-    "$tinyrl" plot "$run" --metric eval_success --out "$out/success.png" --title "$algo, seed $(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['run']['seed'])" "$run/config.json")"
-fi
+    seed_of_run=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['run']['seed'])" "$run/config.json")
+    title="$algo, seed $seed_of_run"
+    "$tinyrl" plot "$run" --out "$out/curve.png" --title "$title"
+    if head -1 "$run/progress.csv" | grep -q eval_success; then     # a goal task: the success-rate curve too
+        "$tinyrl" plot "$run" --metric eval_success --out "$out/success.png" --title "$title"
+    fi
 fi
 "$tinyrl" eval "$out" --episodes "$episodes" --seed "$seed" --out "$out/eval.json"
 record_hash "$out/eval.json" "$out/policy.npz"

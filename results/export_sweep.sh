@@ -3,7 +3,8 @@
 #   results/export_sweep.sh SWEEP_DIR EVAL_SEED [EPISODES]
 # Per run (SETTING/sN/): what results/export.sh writes for one run, without its plot — config.json
 #   progress.csv episodes.csv policy.npz best_policy.npz eval.json eval_best.json (with policy_sha256) —
-#   and, when `tinyrl sweep-eval` found one, the first kept snapshot that passed, snapshots/policy-STEP.npz.
+#   and, when `tinyrl sweep-eval` found one, the first kept snapshot that passed, snapshots/policy-STEP.npz,
+#   with snapshots/first_passing.json (its step, its policy_sha256, its 100-episode mean and std).
 # For the sweep: sweep.json summary.md summary.json curve.png, and baseline.json / snapshot_eval.json
 #   when they exist. Run `tinyrl plot SWEEP_DIR` (and sweep-eval) first: the summary is copied, not made.
 set -euo pipefail
@@ -20,10 +21,12 @@ cp "$sweep"/{sweep.json,summary.md,summary.json,curve.png} "$out"/
 for f in baseline.json snapshot_eval.json; do
     if [ -f "$sweep/$f" ]; then cp "$sweep/$f" "$out"/; fi
 done
-if [ -f "$sweep/snapshot_eval.json" ]; then          # the first passing snapshot of each run
-    python3 - "$sweep" "$out" <<'PY'
+if [ -f "$sweep/snapshot_eval.json" ]; then          # the first passing snapshot of each run, and its hash
+    python=${PYTHON:-$(dirname "$(command -v "${TINYRL:-tinyrl}")")/python}
+    "$python" - "$sweep" "$out" <<'PY'
 import json, shutil, sys
 from pathlib import Path
+from tinyrl.policy import policy_sha256
 sweep, out = Path(sys.argv[1]), Path(sys.argv[2])
 for name, run in json.loads((sweep / "snapshot_eval.json").read_text())["runs"].items():
     if run["first_step"] is not None:             # snapshots/policy-STEP.npz, STEP zero-padded
@@ -31,5 +34,8 @@ for name, run in json.loads((sweep / "snapshot_eval.json").read_text())["runs"].
                  if int(p.stem.split("-")[1]) == run["first_step"])
         (out / name / "snapshots").mkdir(exist_ok=True)
         shutil.copy2(snap, out / name / "snapshots" / snap.name)
+        record = {"step": run["first_step"], "policy": f"snapshots/{snap.name}",
+                  "policy_sha256": policy_sha256(snap), **run["evaluated"][-1]}
+        (out / name / "snapshots" / "first_passing.json").write_text(json.dumps(record, indent=2) + "\n")
 PY
 fi

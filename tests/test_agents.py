@@ -292,26 +292,42 @@ def test_exploration_uses_random_actions_first_then_policy_plus_noise():
 
 @pytest.mark.parametrize("algo", ["ddpg", "td3"])
 def test_random_eps_takes_uniform_actions_at_that_rate_after_the_warm_up(algo):
-    """random_eps = 0.3: about 30 % of the post-warm-up actions are uniform draws, the rest μ(s) exactly
-    (σ = 0); random_eps = 0 (the default) draws nothing extra, so the generator's stream is unchanged."""
-    agent = make_agent(algo, dtype=np.float32, start_steps=0, noise_sigma=0.0, noise="gaussian", random_eps=0.3,
-                       batch_size=10_000, buffer_size=10_000)     # no gradient step: μ stays fixed
-    runner = EnvRunner(ToyEnv(trunc_at=1000), seed=0)
-    greedy = []
-    for _ in range(2000):
-        mu = agent.act_greedy(runner.obs)
-        agent.train_step(runner)
-        greedy.append(np.allclose(agent.buffer.action[len(agent.buffer) - 1], mu, rtol=0, atol=1e-7))
-    random_fraction = 1 - np.mean(greedy)
-    assert abs(random_fraction - 0.3) < 0.04, random_fraction     # 4 binomial sd of 2,000 draws ≈ 0.041
-    plain, zero = (make_agent(algo, dtype=np.float32, start_steps=0, noise="gaussian", batch_size=10_000, **kw)
-                   for kw in ({}, {"random_eps": 0.0}))
-    for agent in (plain, zero):
+    """random_eps = 0.3: during the warm-up every action is uniform and no extra coin is flipped; after
+    it, about 30 % of the actions are uniform draws and the rest μ(s) exactly (σ = 0), one coin per
+    step. random_eps = 0 (the default) flips no coin at all, so the generator's stream is unchanged."""
+
+    class CountingRNG:
+        """The agent's generator, counting its .random() calls (the coin of random_eps)."""
+
+        def __init__(self, rng):
+            self.rng, self.coins = rng, 0
+
+        def random(self, *args, **kwargs):
+            self.coins += 1
+            return self.rng.random(*args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(self.rng, name)
+
+    warm_up, steps = 20, 2000
+    for eps in (0.3, 0.0):
+        agent = make_agent(algo, dtype=np.float32, start_steps=warm_up, noise_sigma=0.0, noise="gaussian",
+                           random_eps=eps, batch_size=10_000, buffer_size=10_000)   # no gradient step: μ fixed
+        agent.rng = CountingRNG(agent.rng)
         runner = EnvRunner(ToyEnv(trunc_at=1000), seed=0)
-        for _ in range(50):
+        greedy = []
+        for t in range(steps):
+            mu = agent.act_greedy(runner.obs)
             agent.train_step(runner)
-    np.testing.assert_array_equal(plain.buffer.action[:50], zero.buffer.action[:50])
-    assert plain.rng.bit_generator.state == zero.rng.bit_generator.state
+            greedy.append(np.allclose(agent.buffer.action[t], mu, rtol=0, atol=1e-7))
+            if t == warm_up - 1:
+                assert agent.rng.coins == 0 and not any(greedy), "the warm-up is uniform, without coins"
+        random_fraction = 1 - np.mean(greedy[warm_up:])
+        if eps == 0.3:
+            assert agent.rng.coins == steps - warm_up
+            assert abs(random_fraction - 0.3) < 0.04, random_fraction   # 4 binomial sd of ~2,000 ≈ 0.041
+        else:
+            assert agent.rng.coins == 0 and random_fraction == 0
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "td3"])

@@ -106,7 +106,7 @@ def test_adam_on_one_packed_buffer_equals_adam_array_by_array(wd):
     plain.params = {k: v.copy() for k, v in net.params.items()}
     plain.grads = {k: np.zeros_like(v) for k, v in net.grads.items()}
     opt_net, opt_plain = Adam(net, lr=1e-2, weight_decay=wd), Adam(plain, lr=1e-2, weight_decay=wd)
-    assert len(opt_net.slots) == 1 and len(opt_plain.slots) == len(net.params)
+    assert len(opt_net.slots()) == 1 and len(opt_plain.slots()) == len(net.params)
     for _ in range(5):
         for k, g in net.grads.items():
             g[...] = rng.standard_normal(g.shape)
@@ -121,4 +121,34 @@ def test_adam_on_one_packed_buffer_equals_adam_array_by_array(wd):
         np.testing.assert_array_equal(state[k], v)
     fresh = Adam(clone(net), lr=1e-2, weight_decay=wd)
     fresh.load_state_dict(state)                              # per-array state into a packed optimiser
-    np.testing.assert_array_equal(fresh.slots[0][2], opt_net.slots[0][2])
+    assert fresh.t == opt_net.t == 5
+    for a, b in zip(fresh.slots()[0][2:], opt_net.slots()[0][2:]):     # m and v, flat
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_agent_trains_exactly_like_the_original(how):
+    """Packed buffers survive copy.deepcopy and pickle: the copy's optimisers step the copy's own
+    networks (not the original's, not orphaned arrays), so original and copy stay bit-identical."""
+    import copy
+    import pickle
+
+    from tinyrl.agents import TD3, TD3Config
+
+    rng = np.random.default_rng(0)
+    agent = TD3(3, 2, TD3Config(hidden=(8, 8), batch_size=16, buffer_size=100, start_steps=0, policy_delay=1), seed=0)
+    for _ in range(64):
+        agent.buffer.add(rng.standard_normal(3), rng.uniform(-1, 1, 2), rng.standard_normal(),
+                         rng.standard_normal(3), False, False)
+    twin = copy.deepcopy(agent) if how == "deepcopy" else pickle.loads(pickle.dumps(agent))
+    before = twin.critic1.flat_params.copy()
+    for a in (agent, twin):
+        for _ in range(3):
+            a.update()
+    assert not np.array_equal(twin.critic1.flat_params, before), "the copy's critic did not learn"
+    for name, net in agent.nets.items():
+        for k, v in net.state.items():
+            np.testing.assert_array_equal(twin.nets[name].state[k], v, err_msg=f"{name} {k}")
+        layer_w = twin.nets[name].layers[0].params["W"]
+        assert np.shares_memory(layer_w, twin.nets[name].flat_params)
+        assert not np.shares_memory(layer_w, net.flat_params)

@@ -175,3 +175,22 @@ def test_committed_sweeps_are_complete():
             for name in ("config.json", "progress.csv", "episodes.csv", "policy.npz", "best_policy.npz",
                          "eval.json", "eval_best.json"):
                 assert (sweep_dir / row["run"] / name).is_file(), f"{sweep_dir.name}/{row['run']}/{name} is missing"
+
+
+def test_committed_first_passing_snapshots_are_the_ones_sweep_eval_scored():
+    """Where a committed sweep's snapshot_eval.json names a run's first passing step, that snapshot is
+    committed, its hash is recorded, and the record's mean is the one sweep-eval measured (≥ threshold)."""
+    checked = 0
+    for sweep_dir in sorted({run.parent.parent for run in SWEEP_RUNS}):
+        if not (sweep_dir / "snapshot_eval.json").is_file():
+            continue
+        scored = json.loads((sweep_dir / "snapshot_eval.json").read_text())
+        for name, run in scored["runs"].items():
+            if run["first_step"] is None or not (sweep_dir / name).is_dir():
+                continue
+            record = json.loads((sweep_dir / name / "snapshots" / "first_passing.json").read_text())
+            check_identity(sweep_dir / name / record["policy"], record, f"{sweep_dir.name}/{name} first passing")
+            assert record["step"] == run["first_step"] == run["evaluated"][-1]["step"]
+            assert record["mean"] == run["evaluated"][-1]["mean"] >= scored["threshold"]
+            checked += 1
+    assert checked, "no first passing snapshot committed"

@@ -271,8 +271,9 @@ NORMS = {"batch": BatchNorm1d, "layer": LayerNorm}
 # One buffer for many arrays
 # ----------------------------------------------------------------------------------------------------
 def pack(arrays: dict[str, np.ndarray]) -> np.ndarray:
-    """Move the arrays of a dict into one contiguous 1-D buffer and return it; each entry becomes a view
-    of its slice, with the same shape and values, so code that uses ``arrays[k]`` does not change.
+    """Move the arrays of a dict into one contiguous 1-D buffer and return it; each entry of the dict
+    (changed in place) becomes a view of its slice, with the same shape and values, so code that uses
+    ``arrays[k]`` does not change.
 
     Why: an MLP holds 2 arrays per layer, and an optimiser step is ~13 NumPy operations per array. On
     one buffer it is ~13 operations in all, over the same numbers — PyTorch's "foreach"/"fused" Adam
@@ -281,11 +282,17 @@ def pack(arrays: dict[str, np.ndarray]) -> np.ndarray:
     the link; rebinding a dict entry to a new array would break it.
     """
     flat = np.concatenate([a.ravel() for a in arrays.values()])
-    offset = 0
-    for k, a in arrays.items():
-        arrays[k] = flat[offset:offset + a.size].reshape(a.shape)
-        offset += a.size
+    arrays.update(unpack(flat, arrays))
     return flat
+
+
+def unpack(flat: np.ndarray, like: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Views of consecutive slices of ``flat``, shaped as the arrays of ``like``, under the same keys."""
+    views, offset = {}, 0
+    for k, a in like.items():
+        views[k] = flat[offset:offset + a.size].reshape(a.shape)
+        offset += a.size
+    return views
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -343,8 +350,9 @@ class MLP(Module):
     def _gather(self) -> None:
         """One dict of every layer's arrays, by reference ("3.W" is the W of self.layers[3]); the
         parameters and the gradients each packed into one buffer (`pack`), the layers' own dict entries
-        pointed at the same views."""
-        self.params, self.grads, self.buffers = {}, {}, {}
+        pointed at the same views. The dicts are refilled in place, so whoever holds them keeps them."""
+        for name in ("params", "grads", "buffers"):
+            getattr(self, name).clear()
         for j, layer in enumerate(self.layers):
             for name in ("params", "grads", "buffers"):
                 for k, v in getattr(layer, name).items():
@@ -354,14 +362,25 @@ class MLP(Module):
             for k in layer.params:
                 layer.params[k], layer.grads[k] = self.params[f"{j}.{k}"], self.grads[f"{j}.{k}"]
 
+    # Copies must keep the views. copy.deepcopy would copy each view into an array of its own, and pickle
+    # stores every array separately: the copy's layers would no longer use its flat buffers.
     def __deepcopy__(self, memo) -> MLP:
-        """A deep copy copies each view into an array of its own; tie the copy's arrays into its own
-        two buffers again (`clone` makes target networks this way)."""
+        """Copy the two buffers first and tell deepcopy (through ``memo``) that each view of the original
+        is the same slice of the copy, so every reference to a view — the layers', an optimiser's — lands
+        on the copy's buffer (``clone`` makes target networks this way)."""
+        for flat, views in ((self.flat_params, self.params), (self.flat_grads, self.grads)):
+            memo[id(flat)] = new_flat = flat.copy()
+            for k, view in unpack(new_flat, views).items():
+                memo[id(views[k])] = view
         new = self.__class__.__new__(self.__class__)
         memo[id(self)] = new
-        new.__dict__.update({k: copy.deepcopy(v, memo) for k, v in self.__dict__.items()})
-        new._gather()
+        new.__dict__.update(copy.deepcopy(self.__dict__, memo))
         return new
+
+    def __setstate__(self, state: dict) -> None:
+        """After unpickling: the arrays arrive as separate copies; pack them again."""
+        self.__dict__.update(state)
+        self._gather()
 
     def train(self, mode: bool = True) -> MLP:
         self.training = mode
@@ -408,7 +427,8 @@ def hard_update(target: Module, source: Module) -> None:
 
 def soft_update(target: Module, source: Module, tau: float) -> None:
     """Polyak averaging θ′ ← τ θ + (1 − τ) θ′, in place, parameters and buffers (running statistics)."""
-    if target.flat_params is not None and source.flat_params is not None:
+    if target.flat_params is not None and source.flat_params is not None and target.params.keys() == \
+            source.params.keys():
         pairs = [(target.flat_params, source.flat_params)]     # every parameter in one operation (`pack`)
         pairs += [(t, source.buffers[k]) for k, t in target.buffers.items()]
     else:

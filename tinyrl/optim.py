@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .nn import pack
+from .nn import unpack
 
 if TYPE_CHECKING:
     from .nn import Module
@@ -52,17 +52,35 @@ class Adam:
 
     def __init__(self, module: Module, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
                  weight_decay: float = 0.0) -> None:
-        self.params, self.grads = module.params, module.grads
+        self.module = module
         self.lr, (self.beta1, self.beta2), self.eps, self.weight_decay = lr, betas, eps, weight_decay
-        self.m = {k: np.zeros_like(p) for k, p in self.params.items()}
-        self.v = {k: np.zeros_like(p) for k, p in self.params.items()}
-        self.t = 0
-        # (θ, g, m, v) per array; when the module keeps its parameters in one buffer (an MLP, see
-        # nn.pack), m and v get one too and the whole step runs on the four buffers at once.
+        # m and v: for a module that keeps its parameters in one buffer (an MLP, see nn.pack) one flat
+        # array each, laid out as that buffer, so a step runs on four flat arrays at once; otherwise one
+        # array per parameter. ``self.m`` / ``self.v`` show them per parameter either way.
         if getattr(module, "flat_params", None) is not None:
-            self.slots = [(module.flat_params, module.flat_grads, pack(self.m), pack(self.v))]
+            self._m, self._v = np.zeros_like(module.flat_params), np.zeros_like(module.flat_params)
         else:
-            self.slots = [(p, self.grads[k], self.m[k], self.v[k]) for k, p in self.params.items()]
+            self._m = {k: np.zeros_like(p) for k, p in module.params.items()}
+            self._v = {k: np.zeros_like(p) for k, p in module.params.items()}
+        self.t = 0
+
+    @property
+    def m(self) -> dict[str, np.ndarray]:
+        """The first moments, per parameter name (views of the flat array of a packed module)."""
+        return self._m if isinstance(self._m, dict) else unpack(self._m, self.module.params)
+
+    @property
+    def v(self) -> dict[str, np.ndarray]:
+        """The second moments, per parameter name."""
+        return self._v if isinstance(self._v, dict) else unpack(self._v, self.module.params)
+
+    def slots(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """(θ, g, m, v) to update together: the four flat arrays of a packed module, else one set per
+        parameter. Read from the module at each step, so a copied optimiser steps its copied module."""
+        mod = self.module
+        if isinstance(self._m, dict):
+            return [(p, mod.grads[k], self._m[k], self._v[k]) for k, p in mod.params.items()]
+        return [(mod.flat_params, mod.flat_grads, self._m, self._v)]
 
     # A parameter whose gradient is exactly 0 for a while (a dead ReLU unit) has m shrink by β1 every
     # step; after a few hundred steps it reaches float32's subnormal range (< 1.2e-38), where x86
@@ -77,7 +95,7 @@ class Adam:
         b1, b2 = self.beta1, self.beta2
         bias_correction1 = 1.0 - b1 ** self.t
         bias_correction2 = 1.0 - b2 ** self.t
-        for theta, g, m, v in self.slots:
+        for theta, g, m, v in self.slots():
             if self.weight_decay:
                 g = g + self.weight_decay * theta
             m *= b1
@@ -105,12 +123,13 @@ class Adam:
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         """Copy m, v (each shaped as its parameter: no broadcasting) and t in place."""
-        for k, p in self.params.items():
+        m, v = self.m, self.v
+        for k, p in self.module.params.items():
             for name in (f"m.{k}", f"v.{k}"):
                 if np.shape(state[name]) != p.shape:
                     raise ValueError(f"Adam state '{name}' has shape {np.shape(state[name])}, the parameter "
                                      f"has {p.shape}")
         self.t = int(state["t"])
-        for k in self.params:
-            self.m[k][...] = state[f"m.{k}"]
-            self.v[k][...] = state[f"v.{k}"]
+        for k in self.module.params:
+            m[k][...] = state[f"m.{k}"]
+            v[k][...] = state[f"v.{k}"]

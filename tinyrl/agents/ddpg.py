@@ -32,6 +32,7 @@ the tags ``# [n]`` below cite these lines):
 │ • "Minimizing the loss" in [12] and the ascent in [13] are one Adam step each.                       │
 │ • Optional, off by default, from the HER paper's Fetch settings: with probability ``random_eps``     │
 │   a uniform random action after the warm-up too; y clipped into [``target_min``, ``target_max``].    │
+│   A random step does not sample the exploration noise (HER's code does), so OU noise pauses there.   │
 │ • Minibatches are drawn uniformly with replacement.                                                  │
 │ • Episode resets and the move s_t ← s_{t+1} happen in tinyrl.envs.EnvRunner, shared by every agent.  │
 └──────────────────────────────────────────────────────────────────────────────────────────────────────┘

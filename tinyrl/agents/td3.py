@@ -37,6 +37,7 @@ smoothing (the clipped noise in [9]), delayed policy and target updates ([12]).
 │ • Each "argmin" in [11] is one Adam step on the minibatch loss, as in the paper's code.              │
 │ • Optional, off by default, from the HER paper's Fetch settings: with probability ``random_eps``     │
 │   a uniform random action after the warm-up too; y clipped into [``target_min``, ``target_max``].    │
+│   A random step does not sample the exploration noise (HER's code does), so OU noise pauses there.   │
 │ • Minibatches are drawn uniformly with replacement.                                                  │
 │ • Episode resets and the move s ← s′ happen in tinyrl.envs.EnvRunner, shared by every agent.         │
 └──────────────────────────────────────────────────────────────────────────────────────────────────────┘
