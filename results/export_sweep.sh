@@ -12,9 +12,14 @@ sweep=${1%/} seed=$2 episodes=${3:-100}
 here=$(dirname "$0")
 out=$here/$(basename "$sweep")
 mkdir -p "$out"
+python=${PYTHON:-$(dirname "$(command -v "${TINYRL:-tinyrl}")")/python}
 for run in "$sweep"/*/s*/; do
     run=${run%/}
     rel=${run#"$sweep"/}
+    if ! "$python" -c "import sys; from pathlib import Path; from tinyrl.sweep import is_done; sys.exit(not is_done(Path(sys.argv[1])))" "$run"; then
+        echo "export_sweep: $rel is not finished; skipped (export again when it is)" >&2
+        continue
+    fi
     OUT="$out/$rel" PLOT=0 "$here/export.sh" "$run" "$seed" "$episodes"
 done
 cp "$sweep"/{sweep.json,summary.md,summary.json,curve.png} "$out"/
@@ -22,14 +27,13 @@ for f in baseline.json snapshot_eval.json; do
     if [ -f "$sweep/$f" ]; then cp "$sweep/$f" "$out"/; fi
 done
 if [ -f "$sweep/snapshot_eval.json" ]; then          # the first passing snapshot of each run, and its hash
-    python=${PYTHON:-$(dirname "$(command -v "${TINYRL:-tinyrl}")")/python}
     "$python" - "$sweep" "$out" <<'PY'
 import json, shutil, sys
 from pathlib import Path
 from tinyrl.policy import policy_sha256
 sweep, out = Path(sys.argv[1]), Path(sys.argv[2])
 for name, run in json.loads((sweep / "snapshot_eval.json").read_text())["runs"].items():
-    if run["first_step"] is not None:             # snapshots/policy-STEP.npz, STEP zero-padded
+    if run["first_step"] is not None and (out / name).is_dir():   # snapshots/policy-STEP.npz, zero-padded
         snap, = (p for p in (sweep / name / "snapshots").glob("policy-*.npz")
                  if int(p.stem.split("-")[1]) == run["first_step"])
         (out / name / "snapshots").mkdir(exist_ok=True)

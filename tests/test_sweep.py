@@ -373,3 +373,26 @@ def test_sweep_eval_finds_the_first_snapshot_that_reaches_the_threshold(tiny_swe
     assert all(row["snapshot_first_step"] is None for s in summary["settings"] for row in s["seeds"])
     assert all(s["snapshot_reached"] == {"count": 0, "of": 2, "fraction": 0} for s in summary["settings"])
     assert "first snapshot ≥ 1e+09 (2 episodes)" in (out / "summary.md").read_text()
+
+
+def test_seeds_still_training_are_shown_but_not_counted(tmp_path):
+    """A seed whose curve stops before its run's steps is not a sample of the final return: the table
+    leaves it out of n and of the interval (and says so), the plot draws it dashed, outside the band."""
+    import matplotlib.pyplot as plt
+
+    from tinyrl.plot import draw_sweep
+
+    sweep = write_fake_sweep(tmp_path / "sw", {"a": [[0, 1, 1], [0, 2, 3], [5, 9]]})     # seed 2 stopped at 20
+    summary = sweep_module.summarize_sweep(sweep)
+    entry = summary["settings"][0]
+    assert (entry["n"], entry["unfinished"]) == (2, 1)
+    assert entry["final"]["mean"] == pytest.approx(2.0)                 # (1 + 3) / 2: seed 2's 9 left out
+    assert [row["finished"] for row in entry["seeds"]] == [True, True, False]
+    assert "| a | 2 (1 unfinished, not counted) |" in sweep_module.summary_markdown(summary)
+    fig = draw_sweep(sweep)
+    dashed = [ln for ln in fig.axes[0].lines if ln.get_linestyle() == "--" and len(ln.get_xdata())]
+    assert len(dashed) == 1 and list(dashed[0].get_ydata()) == [5, 9]
+    mean_line = next(ln for ln in fig.axes[0].lines if ln.get_label() == "a: mean of 2 seeds")
+    np.testing.assert_allclose(mean_line.get_ydata(), [0, 1.5, 2])
+    assert "a: 1 unfinished, not in the mean" in [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    plt.close(fig)

@@ -147,12 +147,13 @@ def draw_sweep(sweep_dir: str | os.PathLike, metric: str = "eval_mean", baseline
     """The figure of a sweep, not yet saved: per setting (one colour each) every seed as a thin line and
     their mean as a thick one inside its 95 % band (``mean_ci_band``; the legend says which band); the
     uniform random policy's mean as a dashed line (``baseline``, default SWEEP_DIR/baseline.json if
-    there is one) and ``threshold`` as a dotted one. Seeds without an evaluation yet are left out."""
+    there is one) and ``threshold`` as a dotted one. Seeds without an evaluation yet are left out; seeds
+    still training are drawn dashed and left out of the mean and band."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .sweep import load_sweep, read_baseline, sweep_runs
+    from .sweep import config_steps, load_sweep, read_baseline, sweep_runs
 
     sweep_dir = Path(sweep_dir)
     spec = load_sweep(sweep_dir)
@@ -163,14 +164,22 @@ def draw_sweep(sweep_dir: str | os.PathLike, metric: str = "eval_mean", baseline
     drawn = 0
     for i, setting in enumerate(spec["settings"]):
         colour = colours[i % len(colours)]
-        curves = []
+        curves, partial = [], []                 # finished runs make the band; unfinished are only drawn
         for r in sweep_runs(sweep_dir, spec):
             if r.setting == setting["name"] and (r.path / "progress.csv").is_file():
                 try:
-                    curves.append(read_curve(r.path, metric))
+                    curve = read_curve(r.path, metric)
                 except TinyRLError:              # no evaluation yet
                     continue
+                finished = int(curve[0][-1]) == config_steps(r.path)   # evaluated at its last step
+                (curves if finished else partial).append(curve)
+        for s, v in partial:
+            ax.plot(s, v, lw=0.6, alpha=0.35, color=colour, ls="--")
+        if partial:
+            ax.plot([], [], lw=0.6, color=colour, ls="--", label=f"{setting['name']}: {len(partial)} unfinished, "
+                                                                  "not in the mean")
         if not curves:
+            drawn += bool(partial)
             continue
         drawn += 1
         for s, v in curves:

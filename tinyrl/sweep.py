@@ -845,7 +845,8 @@ def summarize_sweep(sweep_dir, threshold: float | None = None, baseline: str | o
     """Per run: the final and the best value of ``metric`` in progress.csv (the greedy evaluation by
     default) and the first step at which it reaches ``threshold``; per setting: their mean ± 95 %
     interval across seeds (tinyrl.stats.interval95) and how many seeds reach the threshold.
-    Runs without an evaluation yet are listed and left out of the statistics."""
+    Runs still training (or not started) are listed and left out of the statistics: a seed stopped
+    halfway is not a sample of the final return."""
     from .plot import read_curve
     from .stats import interval95
 
@@ -878,9 +879,9 @@ def summarize_sweep(sweep_dir, threshold: float | None = None, baseline: str | o
             if snapshot is not None and r.name in snapshot["runs"]:
                 row["snapshot_first_step"] = snapshot["runs"][r.name]["first_step"]
             seeds.append(row)
-        done = [row for row in seeds if row["evaluated"]]
+        done = [row for row in seeds if row["evaluated"] and row["finished"]]   # what the statistics use
         entry = {"name": s["name"], "agent": s["agent"], "run": s["run"], "seeds": seeds, "n": len(done),
-                 "unfinished": sum(1 for row in done if not row["finished"])}
+                 "unfinished": len(seeds) - len(done)}
         if done:
             entry["final"] = _interval_dict(interval95([row["final"] for row in done]))
             entry["best"] = _interval_dict(interval95([row["best"] for row in done]))
@@ -935,7 +936,7 @@ def summary_markdown(summary: dict) -> str:
         head.append("seeds whose snapshot reaches it")
     lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for s in summary["settings"]:
-        cells = [s["name"], str(s["n"]) + (f" ({s['unfinished']} unfinished)" if s["unfinished"] else "")]
+        cells = [s["name"], str(s["n"]) + (f" ({s['unfinished']} unfinished, not counted)" if s["unfinished"] else "")]
         if s["n"]:
             cells += [_interval_text(s["final"]), _interval_text(s["best"]), s["final"]["label"]]
         else:
