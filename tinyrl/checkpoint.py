@@ -82,7 +82,19 @@ def _write_npz(f: BinaryIO, payload: dict) -> None:
             info.compress_type = zipfile.ZIP_STORED
             info.external_attr = 0o644 << 16
             with zf.open(info, "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+                _write_array(member, np.asanyarray(value))
+
+
+def _write_array(member, array: np.ndarray) -> None:
+    """``np.lib.format.write_array`` into a zip member, the same bytes, without its copies: into anything
+    that is not a real file, NumPy writes ``tobytes()`` of 16 MB chunks, and those temporaries left
+    glibc's heap ~5 MB larger after each checkpoint of a growing replay buffer (the memory soak saw it).
+    A C-contiguous array is written from its own memory instead; anything else goes through NumPy."""
+    if not array.flags.c_contiguous or array.dtype.hasobject:
+        np.lib.format.write_array(member, array, allow_pickle=False)
+        return
+    np.lib.format.write_array_header_1_0(member, np.lib.format.header_data_from_array_1_0(array))
+    member.write(array.reshape(-1).view(np.uint8))          # the array's bytes, not a copy of them
 
 
 def save_npz(path, arrays: dict, meta: dict | None = None) -> None:
