@@ -8,6 +8,7 @@ process; its figure is the median of the progress rows' steps/s after the random
 alternates (1, 2, 2, 1) so a slow drift of the machine hits both thread counts alike.
 
     python benchmarks/bench_threads.py                  # ~4 min on an idle 2-vCPU machine
+    python benchmarks/bench_threads.py Pendulum-v1      # one environment
 """
 
 import csv
@@ -27,15 +28,17 @@ def steps_per_s(env: str, steps: int, threads: int) -> float:
         subprocess.run([sys.executable, "-m", "tinyrl.cli", "train", "td3", "--env", env, "--out", str(run),
                         "--steps", str(steps), "--set", "start_steps=1000", "--eval-every", str(steps),
                         "--eval-episodes", "1", "--run-set", "log_every=500", "--threads", str(threads),
-                        "--no-progress"], check=True, stdout=subprocess.DEVNULL, env=env_vars)
+                        "--no-progress"], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                       env=env_vars)
         with open(run / "progress.csv", newline="") as f:
             rows = [r for r in csv.DictReader(f) if int(r["step"]) > 1500 and r["steps_per_s"]]
         return statistics.median(float(r["steps_per_s"]) for r in rows)
 
 
 def main() -> int:
+    envs = sys.argv[1:] or ["Pendulum-v1", "BipedalWalker-v3"]
     print(f"{os.cpu_count()} vCPU; load average before: {os.getloadavg()[0]:.2f}")
-    for env, steps in (("Pendulum-v1", 4000), ("BipedalWalker-v3", 4000)):
+    for env, steps in ((env, 4000) for env in envs):
         figures = {1: [], 2: []}
         t0 = time.perf_counter()
         for threads in (1, 2, 2, 1):
