@@ -11,7 +11,6 @@ after each; VmRSS is read before and after each save. Each writer runs in its ow
 import subprocess
 import sys
 import tempfile
-from pathlib import Path
 
 CHILD = r'''
 import sys
