@@ -53,6 +53,16 @@ def _polyak(torch, pairs, tuned):
             pt.data.copy_(TAU * p.data + (1 - TAU) * pt.data)
 
 
+def _critic_step(torch, q1, q2, opt_q, s, a, y):
+    """Both critics towards y with one Adam over both, the two losses summed (CleanRL's and tuned)."""
+    F = torch.nn.functional
+    sa = torch.cat([s, a], 1)
+    loss_q = F.mse_loss(q1(sa).view(-1), y) + F.mse_loss(q2(sa).view(-1), y)
+    opt_q.zero_grad()
+    loss_q.backward()
+    opt_q.step()
+
+
 def _frozen(nets, frozen):
     for net in nets:
         for p in net.parameters():
@@ -61,7 +71,6 @@ def _frozen(nets, frozen):
 
 def td3_update(torch, batch_source, tuned, obs_dim=OBS, hidden=HIDDEN):
     """One TD3 gradient step per call (actor and targets every 2nd call)."""
-    F = torch.nn.functional
     actor = _mlp(torch, [obs_dim, *hidden, ACT])
     q1, q2 = _mlp(torch, [obs_dim + ACT, *hidden, 1]), _mlp(torch, [obs_dim + ACT, *hidden, 1])
     actor_t, q1_t, q2_t = copy.deepcopy(actor), copy.deepcopy(q1), copy.deepcopy(q2)
@@ -81,11 +90,7 @@ def td3_update(torch, batch_source, tuned, obs_dim=OBS, hidden=HIDDEN):
             a2 = (pi(actor_t, s2) + noise).clamp(-1, 1)
             sa2 = torch.cat([s2, a2], 1)
             y = r.flatten() + (1 - d.flatten()) * GAMMA * torch.min(q1_t(sa2), q2_t(sa2)).view(-1)
-        sa = torch.cat([s, a], 1)
-        loss_q = F.mse_loss(q1(sa).view(-1), y) + F.mse_loss(q2(sa).view(-1), y)
-        opt_q.zero_grad()
-        loss_q.backward()
-        opt_q.step()
+        _critic_step(torch, q1, q2, opt_q, s, a, y)
         step[0] += 1
         if step[0] % 2 == 0:
             if tuned:
@@ -130,7 +135,6 @@ class _GaussianActor:
 def sac_update(torch, batch_source, tuned, obs_dim=OBS, hidden=HIDDEN):
     """One SAC gradient step per call: critics and targets every call; the actor and α every call
     (tuned, as tinyrl) or twice every 2nd call (CleanRL's policy_frequency = 2)."""
-    F = torch.nn.functional
     actor = _GaussianActor(torch, obs_dim, hidden)
     q1, q2 = _mlp(torch, [obs_dim + ACT, *hidden, 1]), _mlp(torch, [obs_dim + ACT, *hidden, 1])
     q1_t, q2_t = copy.deepcopy(q1), copy.deepcopy(q2)
@@ -170,11 +174,7 @@ def sac_update(torch, batch_source, tuned, obs_dim=OBS, hidden=HIDDEN):
             sa2 = torch.cat([s2, a2], 1)
             soft_q = torch.min(q1_t(sa2), q2_t(sa2)) - alpha[0] * log_pi2
             y = r.flatten() + (1 - d.flatten()) * GAMMA * soft_q.view(-1)
-        sa = torch.cat([s, a], 1)
-        loss_q = F.mse_loss(q1(sa).view(-1), y) + F.mse_loss(q2(sa).view(-1), y)
-        opt_q.zero_grad()
-        loss_q.backward()
-        opt_q.step()
+        _critic_step(torch, q1, q2, opt_q, s, a, y)
         step[0] += 1
         if tuned:
             actor_and_alpha_step(s)
