@@ -144,8 +144,9 @@ def test_atomic_save_leaves_the_old_file_when_a_write_fails(tmp_path, monkeypatc
 
     def boom(*a, **k):
         raise OSError("disk full")
-    monkeypatch.setattr(np.lib.format, "write_array", boom)
-    with pytest.raises(OSError):
+    import tinyrl.checkpoint
+    monkeypatch.setattr(tinyrl.checkpoint, "_write_array", boom)      # every array write fails midway
+    with pytest.raises(OSError, match="disk full"):
         save_npz(path, {"x": np.arange(5)}, {"step": 2})
     arrays, meta = load_npz(path)
     assert meta == {"step": 1} and arrays["x"].tolist() == [0, 1, 2]
