@@ -2,23 +2,16 @@
 the bytes must be exactly those NumPy's own writer produces, for every kind of array a run saves."""
 
 import io
-import zipfile
 
 import numpy as np
 
-from tinyrl.checkpoint import ZIP_TIME, _write_npz
+from tinyrl.checkpoint import _write_npz
 
 
 def numpy_npz(payload: dict) -> bytes:
     """The same zip (fixed timestamps), every member written by np.lib.format.write_array."""
     f = io.BytesIO()
-    with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
-        for name, value in payload.items():
-            info = zipfile.ZipInfo(name + ".npy", date_time=ZIP_TIME)
-            info.compress_type = zipfile.ZIP_STORED
-            info.external_attr = 0o644 << 16
-            with zf.open(info, "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+    _write_npz(f, payload, write_array=lambda member, a: np.lib.format.write_array(member, a, allow_pickle=False))
     return f.getvalue()
 
 

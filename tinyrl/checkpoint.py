@@ -74,15 +74,17 @@ def remove_stale_temp(folder) -> list[Path]:
     return removed
 
 
-def _write_npz(f: BinaryIO, payload: dict) -> None:
-    """The zip ``np.savez`` writes (uncompressed, one ``NAME.npy`` member per array), with fixed timestamps."""
+def _write_npz(f: BinaryIO, payload: dict, write_array: Callable | None = None) -> None:
+    """The zip ``np.savez`` writes (uncompressed, one ``NAME.npy`` member per array), with fixed timestamps.
+    ``write_array(member, array)`` writes one member (default ``_write_array``; the tests pass NumPy's)."""
+    write_array = write_array or _write_array
     with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
         for name, value in payload.items():
             info = zipfile.ZipInfo(name + ".npy", date_time=ZIP_TIME)
             info.compress_type = zipfile.ZIP_STORED
             info.external_attr = 0o644 << 16
             with zf.open(info, "w", force_zip64=True) as member:
-                _write_array(member, np.asanyarray(value))
+                write_array(member, np.asanyarray(value))
 
 
 def _write_array(member, array: np.ndarray) -> None:
