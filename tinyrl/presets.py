@@ -39,6 +39,15 @@ PRESETS = {
                       critic_action_layer=0, init="pytorch"),
         "run": dict(steps=20_000, eval_every=2_000, eval_episodes=10),
     },
+    # Hardcore (stumps, pits, stairs; 2,000 steps): the flat walker's TD3 preset, fall penalty floored at
+    # −10 in training as there, with γ = 0.99 as RL Baselines3 Zoo uses for Hardcore (obstacles need a
+    # longer horizon than flat ground's 50 steps), a 1M buffer and 2M steps. First attempt; the results
+    # section of the README says how far it got.
+    ("td3", "BipedalWalkerHardcore-v3"): {
+        "agent": dict(hidden=(256, 256), actor_lr=1e-3, critic_lr=1e-3, gamma=0.99, batch_size=256,
+                      buffer_size=1_000_000, start_steps=10_000, noise_sigma=0.1),
+        "run": dict(steps=2_000_000, eval_every=20_000, eval_episodes=10, reward_min=-10.0),
+    },
     # SAC follows RL Baselines3 Zoo's tuned SAC for the walker (lr 7.3e-4, γ = 0.98, τ = 0.02, a 300k
     # buffer, 10k random steps; one gradient step per env step) with the same 256-256 networks as TD3.
     ("sac", "BipedalWalker-v3"): {
