@@ -24,7 +24,7 @@ import sys
 
 import numpy as np
 
-from lessonkit import FULL, Checks, figure, pyplot, quote_between, try_exercise
+from lessonkit import FULL, SEED, Checks, figure, pyplot, quote_between, try_exercise
 from tinyrl.agents import ddpg as ddpg_module
 from tinyrl.agents.ddpg import DDPG, DDPGConfig
 from tinyrl.envs import EnvRunner, make_env
@@ -149,8 +149,8 @@ cfg = DDPGConfig(**settings, actor_lr=1e-3, critic_lr=1e-3, critic_weight_decay=
 STEPS = 20_000 if FULL else 10_000
 env, eval_env = make_env("Pendulum-v1"), make_env("Pendulum-v1")
 long_env = make_env("Pendulum-v1", max_episode_steps=400)
-agent = DDPG(3, 1, cfg, seed=0)
-runner = EnvRunner(env, seed=0)
+agent = DDPG(3, 1, cfg, seed=SEED)
+runner = EnvRunner(env, seed=SEED)
 policy = agent_policy(agent, env)
 
 

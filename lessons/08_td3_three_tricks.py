@@ -25,7 +25,7 @@ import inspect
 
 import numpy as np
 
-from lessonkit import FULL, Checks, figure, pyplot, try_exercise
+from lessonkit import FULL, SEED, Checks, figure, pyplot, try_exercise
 from tinyrl.agents.ddpg import DDPG, DDPGConfig
 from tinyrl.agents.td3 import TD3, TD3Config
 from tinyrl.envs import ActionScaler, EnvRunner, make_env
@@ -73,9 +73,9 @@ STEPS = 60_000 if FULL else 30_000
 net = dict(hidden=(256, 256), batch_size=256) if FULL else dict(hidden=(64, 64), batch_size=128)
 shared = dict(net, actor_lr=1e-3, critic_lr=1e-3, gamma=GAMMA, tau=0.005, start_steps=1000, noise="gaussian",
               noise_sigma=0.1, critic_action_layer=0, init="pytorch")
-agents = {"DDPG": DDPG(3, 1, DDPGConfig(**shared, critic_weight_decay=0.0), seed=0),
-          "TD3": TD3(3, 1, TD3Config(**shared), seed=0)}
-runners = {name: EnvRunner(make_env("Pendulum-v1"), seed=0) for name in agents}
+agents = {"DDPG": DDPG(3, 1, DDPGConfig(**shared, critic_weight_decay=0.0), seed=SEED),
+          "TD3": TD3(3, 1, TD3Config(**shared), seed=SEED)}
+runners = {name: EnvRunner(make_env("Pendulum-v1"), seed=SEED) for name in agents}
 rollout_envs = [make_env("Pendulum-v1", max_episode_steps=300) for _ in range(20)]
 scaler = ActionScaler(rollout_envs[0].action_space.low, rollout_envs[0].action_space.high)
 

@@ -19,7 +19,7 @@
 # %%
 import numpy as np
 
-from lessonkit import FULL, Checks, figure, pyplot, quote, quote_between, try_exercise
+from lessonkit import FULL, SEED, Checks, figure, pyplot, quote, quote_between, try_exercise
 from tinyrl import distributions
 from tinyrl.agents import SAC, SACConfig
 from tinyrl.distributions import SquashedGaussian
@@ -166,8 +166,8 @@ STEPS = 20_000 if FULL else 10_000
 sizes = dict(hidden=(256, 256), batch_size=256) if FULL else dict(hidden=(64, 64), batch_size=128)
 cfg = SACConfig(**sizes, actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3, gamma=0.98, start_steps=1000)
 env, eval_env = make_env("Pendulum-v1"), make_env("Pendulum-v1")
-agent = SAC(3, 1, cfg, seed=0)
-runner = EnvRunner(env, seed=0)
+agent = SAC(3, 1, cfg, seed=SEED)
+runner = EnvRunner(env, seed=SEED)
 alpha, entropy = [], []
 for step in range(1, STEPS + 1):
     metrics = agent.train_step(runner)

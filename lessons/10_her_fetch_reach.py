@@ -21,7 +21,7 @@ import shutil
 
 import numpy as np
 
-from lessonkit import FULL, OUT, Checks, figure, pyplot, quote_between, try_exercise
+from lessonkit import FULL, OUT, SEED, Checks, figure, pyplot, quote_between, try_exercise
 from tinyrl.agents import TD3Config
 from tinyrl.envs import make_env
 from tinyrl.evaluate import evaluate
@@ -123,7 +123,7 @@ success = {}
 for her in ("future", "none"):
     run_dir = OUT / "10_runs" / f"her-{her}"
     shutil.rmtree(run_dir, ignore_errors=True)                  # a fresh run every time the lesson runs
-    new_run("td3", "FetchReach-v4", run_dir, seed=0, agent_overrides={**agent_settings, "her": her},
+    new_run("td3", "FetchReach-v4", run_dir, seed=SEED, agent_overrides={**agent_settings, "her": her},
             run_overrides=dict(steps=STEPS, eval_every=500, eval_episodes=20, log_every=500,
                                checkpoint_every=10 ** 9))
     train(run_dir, progress=False)

@@ -2,10 +2,18 @@
 from its file, and the exercise checker. Nothing of reinforcement learning lives here: the lessons use
 tinyrl's own modules for that.
 
-    from lessonkit import FULL, Checks, figure, quote, try_exercise
+    from lessonkit import FULL, SEED, Checks, figure, quote, try_exercise
 
 Quick mode is the default (each lesson runs in about a minute or less on one core); ``--full`` on the
 command line, or the environment variable ``TINYRL_LESSON_FULL=1`` in a notebook, selects the real run.
+``--seed N`` (or ``TINYRL_LESSON_SEED=N``) trains the lessons' agents from another seed (default 0):
+a claim that an agent learns should hold for every seed, not only the one the lesson was written with.
+
+One BLAS thread: importing lessonkit limits NumPy's BLAS to one thread for the rest of the process
+(threadpoolctl's limit, which works even when NumPy was imported first), whatever
+OPENBLAS_NUM_THREADS says. The lessons' times and numbers are those of one thread; with two, small
+float32 products cost more than they save, and a training run's numbers change (another summation
+order).
 Figures are written to ``lessons/out/`` (git-ignored), or to ``$TINYRL_LESSON_OUT`` when it is set (the
 tests use a temporary folder).
 """
@@ -17,7 +25,25 @@ import os
 import sys
 from pathlib import Path
 
+from threadpoolctl import threadpool_limits
+
 FULL = "--full" in sys.argv[1:] or os.environ.get("TINYRL_LESSON_FULL", "") not in ("", "0")
+
+
+def _seed() -> int:
+    args = sys.argv[1:]
+    text = args[args.index("--seed") + 1] if "--seed" in args[:-1] else os.environ.get("TINYRL_LESSON_SEED", "0")
+    try:
+        seed = int(text)
+    except ValueError:
+        raise SystemExit(f"--seed {text!r}: the lesson seed must be a whole number ≥ 0, e.g. --seed 3") from None
+    if seed < 0:
+        raise SystemExit(f"--seed {seed}: the lesson seed must be ≥ 0")
+    return seed
+
+
+SEED = _seed()
+BLAS_LIMIT = threadpool_limits(limits=1, user_api="blas")   # the whole process; .restore_original_limits() undoes it
 OUT = Path(os.environ.get("TINYRL_LESSON_OUT") or Path(__file__).resolve().parent / "out")
 REPO = Path(__file__).resolve().parent.parent
 

@@ -24,6 +24,7 @@ from pathlib import Path
 from .errors import TinyRLError
 
 BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+PROBE_EPISODES = 5      # `eval --out` keeps probes (tinyrl.evaluate.probe) from the first 5 episodes
 
 
 def set_blas_threads(threads: int | None) -> None:
@@ -137,15 +138,19 @@ def cmd_train(args) -> int:
 
 def cmd_eval(args) -> int:
     from .evaluate import summarize
+    from .machine import fingerprint
     from .train import eval_policy_path
 
     _check_out(args.out)                             # before the episodes run, not after
-    result, env_id = eval_policy_path(args.policy, args.env, args.episodes, args.seed)
+    result, env_id = eval_policy_path(args.policy, args.env, args.episodes, args.seed,
+                                      probe_episodes=PROBE_EPISODES if args.out else 0)
     s = {"policy": str(args.policy), "env": env_id, "seed": args.seed, **summarize(result)}
     if args.out:
         record = {**s, "returns": [round(r, 3) for r in result.returns]}
         if result.successes is not None:
             record["successes"] = [int(x) for x in result.successes]
+        record["probes"] = result.probes           # states visited and the actions taken (tinyrl.evaluate.probe)
+        record["machine"] = fingerprint()          # where these digits were made (tinyrl.machine)
         _write_json(args.out, record)
     _print_summary(s, f"{env_id}: {s['episodes']} episodes, seed {args.seed}", args.json)
     return 0

@@ -9,16 +9,37 @@ import numpy as np
 
 from .errors import DivergedError, TinyRLError
 
+# Steps of an episode whose observation, and the policy's action there, an evaluation keeps as probes.
+PROBE_STEPS = (0, 10, 100, 1000)
+
 
 class Evaluation(NamedTuple):
     """returns (episodes,); successes (episodes,) of 0/1 — ``info["is_success"]`` at each episode's last
-    step — or None when the environment reports no success."""
+    step — or None when the environment reports no success; probes: what the policy did where (below)."""
 
     returns: np.ndarray
     successes: np.ndarray | None
+    probes: list | None = None
 
 
-def evaluate(policy, env, episodes: int, seed: int, stop=None) -> Evaluation:
+def probe(episode: int, step: int, obs, action) -> dict:
+    """One state the policy visited and what it did there, as plain lists (float32 values, which JSON
+    keeps exactly): {"episode", "step", "obs" (list, or a dict of lists for a goal observation), "action"}.
+
+    Why keep them: a walker episode is chaotic, so on another CPU (another BLAS kernel) a re-run's
+    return can differ from the recorded one from the first steps on, and a return says little about
+    which policy made it. The action a policy takes at a given observation is one forward pass, not
+    1,600 steps of physics: across CPUs it moves by about 1e-5, while any two different committed
+    policies differ by 0.27 or more somewhere on these states (tests/test_results.py)."""
+    if isinstance(obs, dict):
+        obs = {key: np.asarray(value, np.float32).ravel().tolist() for key, value in obs.items()}
+    else:
+        obs = np.asarray(obs, np.float32).ravel().tolist()
+    return {"episode": episode, "step": step, "obs": obs,
+            "action": np.asarray(action, np.float32).ravel().tolist()}
+
+
+def evaluate(policy, env, episodes: int, seed: int, stop=None, probe_episodes: int = 0) -> Evaluation:
     """Run ``episodes`` episodes with env.reset(seed=seed + i) and record their returns (and successes).
 
     ``policy`` maps one observation (a goal environment's dict as it comes) to an action in the
@@ -27,18 +48,24 @@ def evaluate(policy, env, episodes: int, seed: int, stop=None) -> Evaluation:
 
     ``stop``, if given, is called with the returns so far (k,) after each episode; when it says True the
     evaluation ends there and holds those k episodes (``tinyrl sweep-eval --max-return`` uses it).
+
+    ``probe_episodes``: in the first that many episodes, keep the observation and action at each step of
+    PROBE_STEPS the episode reaches (``probe`` says why); ``probes`` is None when 0.
     """
     if episodes < 1 or seed < 0:
         raise TinyRLError(f"evaluation needs episodes ≥ 1 and a seed ≥ 0, got {episodes} episodes, seed {seed}")
     returns, successes = np.zeros(episodes), np.zeros(episodes)
-    has_success = False
+    has_success, probes = False, ([] if probe_episodes > 0 else None)
     for i in range(episodes):
         obs, _ = env.reset(seed=seed + i)
-        done, total, info = False, 0.0, {}
+        done, total, info, t = False, 0.0, {}, 0
         while not done:
             action = policy(obs)
             if not np.all(np.isfinite(action)):
                 raise DivergedError(f"the policy's action is {action} (not finite) in evaluation episode {i}")
+            if i < probe_episodes and t in PROBE_STEPS:
+                probes.append(probe(i, t, obs, action))
+            t += 1
             obs, reward, terminated, truncated, info = env.step(action)
             total += float(reward)
             done = terminated or truncated
@@ -51,7 +78,7 @@ def evaluate(policy, env, episodes: int, seed: int, stop=None) -> Evaluation:
         if stop is not None and stop(returns[:i + 1]):
             returns, successes = returns[:i + 1], successes[:i + 1]
             break
-    return Evaluation(returns, successes if has_success else None)
+    return Evaluation(returns, successes if has_success else None, probes)
 
 
 def summarize(evaluation: Evaluation) -> dict:

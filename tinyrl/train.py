@@ -35,7 +35,6 @@ import io
 import json
 import math
 import os
-import platform
 import signal
 import sys
 import time
@@ -52,6 +51,7 @@ from .envs import ActionScaler, EnvRunner, input_dim, is_goal_env, make_env, obs
 from .errors import DivergedError, TinyRLError
 from .evaluate import evaluate
 from .her import HERBuffer
+from .machine import fingerprint
 from .nn import MLP
 from .normalizer import Normalizer
 from .policy import load_policy, save_policy
@@ -226,9 +226,7 @@ def new_run(algo: str, env_id: str, out: Path, seed: int = 0, use_preset: bool =
     finally:
         env.close()
     config = {"run": asdict(run), "agent": agent.cfg.to_dict(), "preset": use_preset,
-              "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                          "processor": platform.processor() or platform.machine(), "numpy": np.__version__,
-                          "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}}
+              "machine": fingerprint()}                 # where it ran: CPU, SIMD, BLAS kernel, threads
     created = [d for d in (out, *out.parents) if not d.exists()]     # what a failure must take away again
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -718,9 +716,9 @@ def _truncate_csv(path: Path, step: int) -> int:
     return dropped
 
 
-def eval_policy_path(path, env_id: str | None, episodes: int, seed: int, stop=None):
-    """Load a policy (run folder or .npz) and evaluate it: -> (Evaluation, env_id). ``stop``: as for
-    tinyrl.evaluate.evaluate."""
+def eval_policy_path(path, env_id: str | None, episodes: int, seed: int, stop=None, probe_episodes: int = 0):
+    """Load a policy (run folder or .npz) and evaluate it: -> (Evaluation, env_id). ``stop``,
+    ``probe_episodes``: as for tinyrl.evaluate.evaluate."""
     for name, value, low in (("--episodes", episodes, 1), ("--seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise TinyRLError(f"{name} {value!r}: it must be an integer ≥ {low}")
@@ -735,6 +733,6 @@ def eval_policy_path(path, env_id: str | None, episodes: int, seed: int, stop=No
         if env.action_space.shape[0] != policy.act_dim:
             raise TinyRLError(f"the policy outputs {policy.act_dim} actions but {env_id} takes "
                               f"{env.action_space.shape[0]}: it was trained on {policy.meta['env']}")
-        return evaluate(policy, env, episodes, seed, stop), env_id
+        return evaluate(policy, env, episodes, seed, stop, probe_episodes), env_id
     finally:
         env.close()
