@@ -6,19 +6,33 @@ Two checks, each of which fails on its own when a record and a policy do not bel
 1. Identity. results/export.sh records ``policy_sha256`` (``tinyrl.policy.policy_sha256``: every array
    of the policy file, hashed) in each evaluation record; the policy file in the folder must have that
    hash. Another run's policy, or the best snapshot in place of the final one, has another hash.
-2. Behaviour. The first EPISODES evaluation episodes are re-run with the policy and compared with the
-   recorded returns episode by episode (the records round returns to 3 decimals). Greedy evaluation is
-   deterministic given the seed and the CPU: on the machine that made the records, re-runs reproduce
-   every digit. On another CPU, BLAS may round the last bit of a float32 product differently.
-   Pendulum is smooth, so that moves a return by far less than TOL; BipedalWalker is chaotic over
-   1,600 steps, so such a difference can send an episode somewhere else entirely: there, at most one of
-   the re-run episodes may miss its recorded return by more than TOL. A different policy misses on
-   almost every episode (DDPG's final and best walker policies differ by 100 or more per episode).
+2. Behaviour: the policy does what the record says it did. How closely depends on where the test runs.
+   A record carries the fingerprint of the machine that made it (``tinyrl.machine``), and of the
+   machines that re-ran it and reproduced it (``reproduced``).
+   - **On such a machine, every digit**: the first EPISODES evaluation episodes, re-run, give the
+     recorded returns to their 3 decimals, and the policy's actions on the record's probe states (what it
+     saw and did in those episodes, ``tinyrl.evaluate.probe``) are the recorded float32 values exactly.
+   - **Anywhere else, what a CPU cannot move.** Another BLAS kernel rounds float32 products otherwise.
+     Measured on the committed policies by forcing OpenBLAS's Haswell and Sandybridge kernels on the
+     records' Xeon (SkylakeX kernel): every re-run episode changed, Pendulum returns by up to 0.077, the
+     walker's from the first steps on (by up to 1.2 within 25 steps, 310 over an episode), so no
+     per-episode return check can hold there and still tell two good walkers apart (TD3's final and best
+     policies score 319.0 and 320.4). A single forward pass moves far less: the actions on the probe
+     states moved by at most 1.35e-5, while every two different committed policies differ by at least
+     0.27 somewhere on them. So: the probe actions within PROBE_TOL (1e-3: 74× the largest move seen,
+     270× below the closest pair of policies), and the returns consistent with the record — each within
+     SMOOTH_TOL of its own (Pendulum, 6.5× the largest move seen), or, where episodes are chaotic or
+     sparse, the re-run median within the range of the 100 recorded returns. Not a tighter statistic:
+     returns are heavy-tailed (one fall in SAC's first five episodes puts their mean 1.9 σ below the
+     record's), and on the Haswell kernel the median of a TD3 sweep seed's five re-runs fell at the 1 %
+     quantile of its record; a right policy's median leaves the range with a chance of about 1e-5.
+   NumPy's SIMD level (X86_V4 against X86_V3) and two BLAS threads changed no bit of these re-runs:
+   one observation at a time, OpenBLAS does not split a product and the actors use no SIMD-dispatched
+   transcendental that differs between those levels. .ci/run's second pass checks which paths do.
 
 ``test_each_check_rejects_every_other_committed_policy`` runs both checks on every wrong pairing of a
-policy and a record of the same environment, and requires both to fail, except the episode check on
-sparse-reward goal tasks (Fetch): there a return counts the steps spent off the goal, and two policies
-that both reach it quickly share those counts, so only the hash can tell them apart.
+policy and a record of the same environment, and requires both to fail, with the behaviour check in
+each of its two forms (every digit, and what a CPU cannot move), whatever machine the test runs on.
 """
 
 import functools
@@ -28,25 +42,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tinyrl.machine import fingerprint
 from tinyrl.policy import load_policy, policy_sha256
 from tinyrl.train import eval_policy_path
 
 RESULTS = sorted(p.parent for p in (Path(__file__).parent.parent / "results").glob("*/eval.json"))
 EPISODES = 5                                   # re-run episodes per record
-TOL = {"Pendulum-v1": 0.01}                    # |re-run − recorded| per episode: smooth environments
-TOL_CHAOTIC = 0.5                              # ... and chaotic ones (BipedalWalker), where
-OUTLIERS_CHAOTIC = 1                           # this many of the EPISODES may miss by more
-SPARSE_PREFIXES = ("Fetch",)                   # returns = −(steps off the goal): policies can tie
+ROUNDING = 5e-4 + 1e-9                         # records round returns to 3 decimals
+PROBE_TOL = 1e-3                               # |action − recorded| on another machine (docstring)
+SMOOTH_TOL = {"Pendulum-v1": 0.5}              # |return − recorded| per episode on another machine
 RECORDS = {"eval.json": "policy.npz", "eval_best.json": "best_policy.npz"}
 PAIRS = [(folder, which) for folder in RESULTS for which in RECORDS]
 IDS = [f"{folder.name}/{which}" for folder, which in PAIRS]
+HERE = fingerprint()["key"]
 
 
-def tolerance(env_id: str) -> tuple[float, int]:
-    """(per-episode tolerance, how many episodes may exceed it) for an environment."""
-    if env_id in TOL:
-        return TOL[env_id], 0
-    return TOL_CHAOTIC, OUTLIERS_CHAOTIC
+def made_here(record: dict) -> bool:
+    """Was the record made, or reproduced to every digit, on a machine with this one's numeric path?"""
+    keys = {record.get("machine", {}).get("key")} | {r["machine"].get("key") for r in record.get("reproduced", [])}
+    return HERE is not None and HERE in keys
 
 
 @functools.cache
@@ -66,16 +80,44 @@ def check_identity(policy: Path, record: dict, name: str) -> None:
         f"{policy.name} has sha256 {actual[:16]}…: the record and the policy file do not belong together")
 
 
-def check_returns(returns, record: dict, name: str) -> None:
-    """Re-run returns against the record's first ones, episode by episode, allowing the chaotic outlier."""
-    tol, outliers = tolerance(record["env"])
-    recorded = np.array(record["returns"][:len(returns)])
-    returns = np.asarray(returns)
-    misses = np.abs(returns - recorded) > tol
-    table = "\n".join(f"    episode {i} (seed {record['seed'] + i}): re-run {r:10.3f}   recorded {c:10.3f}"
-                      f"{'   <- differs' if m else ''}" for i, (r, c, m) in enumerate(zip(returns, recorded, misses)))
-    assert misses.sum() <= outliers, (f"{name}: {misses.sum()} of {len(returns)} re-run episodes differ from the "
-                                      f"record by more than {tol} (at most {outliers} may):\n{table}")
+def check_probes(policy: Path, record: dict, name: str, tol: float) -> None:
+    """The policy's actions on the record's probe states are the recorded ones, within ``tol``."""
+    assert record.get("probes"), f"{name} has no probes: re-export it (tinyrl eval --out records them)"
+    act = load_policy(policy)
+    worst = (0.0, None)
+    for p in record["probes"]:
+        obs = ({k: np.array(v, np.float32) for k, v in p["obs"].items()} if isinstance(p["obs"], dict)
+               else np.array(p["obs"], np.float32))
+        gap = float(np.max(np.abs(np.asarray(act(obs), np.float32) - np.array(p["action"], np.float32))))
+        worst = max(worst, (gap, p), key=lambda w: w[0])
+    gap, p = worst
+    assert gap <= tol, (f"{name}: the policy's actions on the recorded probe states differ from the record by up "
+                        f"to {gap:.3g} (allowed {tol:g}), at episode {p['episode']}, step {p['step']}")
+
+
+def check_returns(returns, record: dict, name: str, exact: bool) -> None:
+    """Re-run returns against the record: every digit (``exact``), else consistent with it (docstring)."""
+    recorded, returns = np.array(record["returns"][:len(returns)]), np.asarray(returns)
+    if exact or record["env"] in SMOOTH_TOL:
+        tol = ROUNDING if exact else SMOOTH_TOL[record["env"]]
+        misses = np.abs(returns - recorded) > tol
+        rows = enumerate(zip(returns, recorded, misses))
+        table = "\n".join(f"    episode {i} (seed {record['seed'] + i}): re-run {r:10.3f}   recorded {c:10.3f}"
+                          f"{'   <- differs' if m else ''}" for i, (r, c, m) in rows)
+        assert not misses.any(), (f"{name}: {misses.sum()} of {len(returns)} re-run episodes differ from the "
+                                  f"record by more than {tol:.4g}:\n{table}")
+        return
+    low, high = min(record["returns"]), max(record["returns"])
+    assert low - ROUNDING <= np.median(returns) <= high + ROUNDING, (
+        f"{name}: the re-run episodes differ from the record: their median {np.median(returns):.3f} lies outside "
+        f"the range of the recorded {len(record['returns'])} returns [{low:.3f}, {high:.3f}]; "
+        f"re-run {np.round(returns, 3)}")
+
+
+def check_behaviour(policy: Path, record: dict, name: str, exact: bool, episodes: int = EPISODES) -> None:
+    """Probes, then returns, held to every digit (``exact``) or to what a CPU cannot move."""
+    check_probes(policy, record, name, 0.0 if exact else PROBE_TOL)
+    check_returns(rerun(policy, record["env"], record["seed"], episodes), record, name, exact)
 
 
 def load_record(folder: Path, which: str) -> dict:
@@ -100,31 +142,40 @@ def test_committed_evaluation_is_of_the_policy_beside_it(folder, which):
 
 @pytest.mark.parametrize("folder,which", PAIRS, ids=IDS)
 def test_committed_evaluation_reproduces(folder, which):
-    record = load_record(folder, which)
-    returns = rerun(folder / RECORDS[which], record["env"], record["seed"])
-    check_returns(returns, record, f"{folder.name}/{which}")
+    """Every digit where the record was made or reproduced; what a CPU cannot move everywhere (so that
+    check is exercised on every machine, the records' own included)."""
+    record, name = load_record(folder, which), f"{folder.name}/{which}"
+    if made_here(record):
+        check_behaviour(folder / RECORDS[which], record, name, exact=True)
+    check_behaviour(folder / RECORDS[which], record, name, exact=False)
 
 
 def test_each_check_rejects_every_other_committed_policy():
     """Pair every committed policy with every record of the same environment that is not its own (TD3's
     walker policy with DDPG's eval.json, DDPG's best snapshot with DDPG's final eval.json, …): the hash
-    check and the episode-by-episode check must each reject the pair. Re-runs are shared with the test
+    check and the behaviour check, in both its forms, must each reject the pair. Where the policy's own
+    record's median lies outside the range of the other record, the loose returns check alone must
+    reject the pair too, so that it is seen to bite and not carried by the probes. Re-runs are shared with the test
     above, so this costs no extra episodes."""
-    policies = {folder / p: load_policy(folder / p).meta["env"] for folder in RESULTS for p in RECORDS.values()}
-    wrong_pairs = 0
+    policies = {folder / p: load_record(folder, w) for folder in RESULTS for w, p in RECORDS.items()}
+    wrong_pairs = by_returns = 0
     for folder, which in PAIRS:
         record, name = load_record(folder, which), f"{folder.name}/{which}"
-        for policy, env_id in policies.items():
-            if env_id != record["env"] or policy_sha256(policy) == record.get("policy_sha256"):
+        for policy, own in policies.items():
+            if own["env"] != record["env"] or policy_sha256(policy) == record.get("policy_sha256"):
                 continue                       # another environment, or the very policy (TD3 Pendulum's
             wrong_pairs += 1                   # final and best are one policy)
             with pytest.raises(AssertionError, match="do not belong together"):
                 check_identity(policy, record, name)
-            if record["env"].startswith(SPARSE_PREFIXES):
-                continue
-            with pytest.raises(AssertionError, match="re-run episodes differ"):
-                check_returns(rerun(policy, record["env"], record["seed"]), record, name)
+            for exact in (True, False):
+                with pytest.raises(AssertionError, match="differ"):
+                    check_behaviour(policy, record, name, exact)
+            if not min(record["returns"]) <= np.median(own["returns"]) <= max(record["returns"]):
+                by_returns += 1
+                with pytest.raises(AssertionError, match="re-run episodes differ"):
+                    check_returns(rerun(policy, record["env"], record["seed"]), record, name, exact=False)
     assert wrong_pairs >= 12, f"only {wrong_pairs} wrong pairings: are the results folders there?"
+    assert by_returns >= 4, f"only {by_returns} pairings far enough apart to test the returns check alone"
 
 
 def test_results_folders_are_complete():
@@ -155,7 +206,9 @@ def test_committed_sweep_evaluation_is_of_its_run_and_reproduces(run, which):
     assert (meta["algo"], meta["env"]) == (config["run"]["algo"], config["run"]["env"]) == (sweep["algo"], sweep["env"])
     assert run.name == f"s{config['run']['seed']}" and config["run"]["seed"] in sweep["seeds"]
     assert record["episodes"] == len(record["returns"]) == 100
-    check_returns(rerun(policy, record["env"], record["seed"], SWEEP_EPISODES), record, name)
+    if made_here(record):
+        check_behaviour(policy, record, name, exact=True, episodes=SWEEP_EPISODES)
+    check_behaviour(policy, record, name, exact=False, episodes=SWEEP_EPISODES)
 
 
 def test_committed_sweeps_are_complete():
