@@ -23,6 +23,7 @@ from lessonkit import FULL, OUT, REPO, Checks, figure, pyplot, quote, try_exerci
 from tinyrl import load_policy
 from tinyrl.envs import make_env
 from tinyrl.evaluate import evaluate
+from tinyrl.machine import describe, fingerprint, same_path_as
 from tinyrl.presets import preset
 from tinyrl.record import record
 
@@ -53,7 +54,15 @@ checks("the policy maps a 24-number observation to 4 torques within the action b
 #
 # Greedy (no noise), episode i reset with seed 100 + i, the environment's own return. The README's
 # figure, 319.0 ± 14.6, is over 100 such episodes; `eval.json` beside the policy holds each return.
-# We re-run the first few (`--full`: all 100) and compare them one by one.
+# We re-run the first few (`--full`: all 100) and compare them with the file.
+#
+# How closely depends on your machine. A float32 product's last bit depends on the BLAS kernel that
+# OpenBLAS picked for your CPU, and a 1,600-step walk is chaotic: one bit at step 3 is another
+# episode by step 300. `eval.json` records the fingerprint of the machine that made it and of those
+# that reproduced it (`tinyrl/machine.py`). On such a machine every episode comes back to the last
+# digit. Anywhere else the episodes are new draws from the same walker, so we compare what one
+# forward pass computes instead: the actions at the states the file says the policy visited (its
+# `probes`) move by about 1e-5 between kernels, while two different policies differ by 0.27 or more.
 
 # %%
 committed = json.loads((RESULTS / "eval.json").read_text())
@@ -61,11 +70,21 @@ episodes = 100 if FULL else 5
 result = evaluate(policy, make_env("BipedalWalker-v3"), episodes=episodes, seed=committed["seed"])
 print("returns now:        ", np.round(result.returns, 3))
 print("returns in the file:", np.round(committed["returns"][:episodes], 3))
-matches = np.isclose(result.returns, committed["returns"][:episodes], atol=1e-3)
-checks("on a fresh environment the policy scores what eval.json recorded, episode by episode",
-       matches.mean() >= 0.95, f"{matches.sum()} of {episodes} to 3 decimals")
-checks("it walks: at least 95 % of these episodes return more than 300 (the README: 99 of 100)",
-       np.mean(result.returns > 300) >= 0.95,
+here = fingerprint()
+print(f"this machine: {describe(here)}")
+print(f"the file was made on: {describe(committed['machine'])}; reproduced on: "
+      f"{[describe(r['machine']) for r in committed.get('reproduced', [])]}")
+gaps = [np.max(np.abs(policy(np.array(p["obs"], np.float32)) - np.array(p["action"]))) for p in committed["probes"]]
+print(f"largest action difference on the {len(gaps)} probe states: {max(gaps):.2g}")
+if same_path_as(committed, here):
+    matches = np.isclose(result.returns, committed["returns"][:episodes], atol=1e-3)
+    checks("this machine's numeric path made or reproduced the file: every episode matches to 3 decimals",
+           matches.all() and max(gaps) == 0.0, f"{matches.sum()} of {episodes}")
+else:
+    checks("another numeric path: the actions on the recorded states match within 1e-3, as one forward pass should",
+           max(gaps) <= 1e-3, f"largest difference {max(gaps):.2g}")
+checks("it walks: at least 80 % of these episodes return more than 300 (the README: 99 of 100)",
+       np.mean(result.returns > 300) >= 0.8,
        f"{np.sum(result.returns > 300)} of {episodes}, min {result.returns.min():.1f}")
 
 # %% [markdown]
@@ -77,8 +96,8 @@ checks("it walks: at least 95 % of these episodes return more than 300 (the READ
 # %%
 used = evaluate(policy, env, episodes=5, seed=committed["seed"]).returns
 print("returns, env reset once before:", np.round(used, 3))
-checks("on an environment with a history, the same seeds can give other returns (still all above 300)",
-       not np.allclose(used, result.returns[:5], atol=1e-3) and np.all(used > 300))
+checks("on an environment with a history, the same seeds can give other returns (most still above 300)",
+       not np.allclose(used, result.returns[:5], atol=1e-3) and np.mean(used > 300) >= 0.8)
 
 random_rng = np.random.default_rng(0)
 random_returns = evaluate(lambda o: random_rng.uniform(-1, 1, 4), make_env("BipedalWalker-v3"),

@@ -53,9 +53,13 @@ def run_cell_by_cell(path: Path, out_dir: Path, monkeypatch) -> None:
     monkeypatch.syspath_prepend(str(LESSON_DIR))
     sys.modules.pop("lessonkit", None)            # re-read TINYRL_LESSON_OUT
     namespace = {"__name__": "__main__"}
-    for i, (kind, source) in enumerate(cells(path)):
-        if kind == "code":
-            exec(compile(source, f"{path.name} (cell {i})", "exec"), namespace)
+    try:
+        for i, (kind, source) in enumerate(cells(path)):
+            if kind == "code":
+                exec(compile(source, f"{path.name} (cell {i})", "exec"), namespace)
+    finally:                                      # lessonkit pinned BLAS to one thread: give the suite its own
+        if "lessonkit" in sys.modules:
+            sys.modules["lessonkit"].BLAS_LIMIT.restore_original_limits()
 
 
 @pytest.mark.parametrize("path", LESSONS, ids=IDS)
@@ -132,3 +136,17 @@ def test_quote_reads_the_source_file(monkeypatch, capsys):
     printed = capsys.readouterr().out
     assert "tinyrl/agents/td3.py, line" in printed
     assert block.lstrip().startswith("# [10]") and "np.minimum(q1_next, q2_next)" in block and "# [11]" not in block
+
+
+def test_lessons_use_one_blas_thread_whatever_the_environment_says():
+    """lessonkit's promise: one BLAS thread, even with OPENBLAS_NUM_THREADS=2 and NumPy imported first."""
+    import os
+    import subprocess
+
+    code = ("import numpy, lessonkit\nfrom threadpoolctl import threadpool_info\n"
+            "print([lib['num_threads'] for lib in threadpool_info() if lib['user_api'] == 'blas'])")
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", code], cwd=LESSON_DIR, env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[1]", out.stdout

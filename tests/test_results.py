@@ -22,10 +22,10 @@ Two checks, each of which fails on its own when a record and a policy do not bel
      0.27 somewhere on them. So: the probe actions within PROBE_TOL (1e-3: 74× the largest move seen,
      270× below the closest pair of policies), and the returns consistent with the record — each within
      SMOOTH_TOL of its own (Pendulum, 6.5× the largest move seen), or, where episodes are chaotic or
-     sparse, the re-run median within the range of the 100 recorded returns. Not a tighter statistic:
-     returns are heavy-tailed (one fall in SAC's first five episodes puts their mean 1.9 σ below the
-     record's), and on the Haswell kernel the median of a TD3 sweep seed's five re-runs fell at the 1 %
-     quantile of its record; a right policy's median leaves the range with a chance of about 1e-5.
+     sparse, most of the re-run returns within the range of the 100 recorded ones. Not a tighter
+     statistic: returns are heavy-tailed (one fall in SAC's first five episodes puts their mean 1.9 σ
+     below the record's), and on the Haswell kernel one of five re-runs fell outside its record's range
+     for four of the 26 walker records (by 0.11 to 181: a fall), never two.
    NumPy's SIMD level (X86_V4 against X86_V3) and two BLAS threads changed no bit of these re-runs:
    one observation at a time, OpenBLAS does not split a product and the actors use no SIMD-dispatched
    transcendental that differs between those levels. .ci/run's second pass checks which paths do.
@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tinyrl.machine import fingerprint
+from tinyrl.machine import same_path_as
 from tinyrl.policy import load_policy, policy_sha256
 from tinyrl.train import eval_policy_path
 
@@ -54,13 +54,6 @@ SMOOTH_TOL = {"Pendulum-v1": 0.5}              # |return − recorded| per episo
 RECORDS = {"eval.json": "policy.npz", "eval_best.json": "best_policy.npz"}
 PAIRS = [(folder, which) for folder in RESULTS for which in RECORDS]
 IDS = [f"{folder.name}/{which}" for folder, which in PAIRS]
-HERE = fingerprint()["key"]
-
-
-def made_here(record: dict) -> bool:
-    """Was the record made, or reproduced to every digit, on a machine with this one's numeric path?"""
-    keys = {record.get("machine", {}).get("key")} | {r["machine"].get("key") for r in record.get("reproduced", [])}
-    return HERE is not None and HERE in keys
 
 
 @functools.cache
@@ -107,11 +100,11 @@ def check_returns(returns, record: dict, name: str, exact: bool) -> None:
         assert not misses.any(), (f"{name}: {misses.sum()} of {len(returns)} re-run episodes differ from the "
                                   f"record by more than {tol:.4g}:\n{table}")
         return
-    low, high = min(record["returns"]), max(record["returns"])
-    assert low - ROUNDING <= np.median(returns) <= high + ROUNDING, (
-        f"{name}: the re-run episodes differ from the record: their median {np.median(returns):.3f} lies outside "
-        f"the range of the recorded {len(record['returns'])} returns [{low:.3f}, {high:.3f}]; "
-        f"re-run {np.round(returns, 3)}")
+    low, high = min(record["returns"]) - ROUNDING, max(record["returns"]) + ROUNDING
+    inside = (returns >= low) & (returns <= high)
+    assert 2 * inside.sum() > len(returns), (
+        f"{name}: the re-run episodes differ from the record: only {inside.sum()} of {len(returns)} lie within "
+        f"the range of its {len(record['returns'])} returns [{low:.3f}, {high:.3f}]; re-run {np.round(returns, 3)}")
 
 
 def check_behaviour(policy: Path, record: dict, name: str, exact: bool, episodes: int = EPISODES) -> None:
@@ -145,7 +138,7 @@ def test_committed_evaluation_reproduces(folder, which):
     """Every digit where the record was made or reproduced; what a CPU cannot move everywhere (so that
     check is exercised on every machine, the records' own included)."""
     record, name = load_record(folder, which), f"{folder.name}/{which}"
-    if made_here(record):
+    if same_path_as(record):
         check_behaviour(folder / RECORDS[which], record, name, exact=True)
     check_behaviour(folder / RECORDS[which], record, name, exact=False)
 
@@ -189,7 +182,7 @@ def test_results_folders_are_complete():
 # ---- sweeps: results/sweep-<algo>-<env>/<setting>/s<seed>/, written by results/export_sweep.sh ----------
 SWEEP_RUNS = sorted(p.parent for p in (Path(__file__).parent.parent / "results").glob("sweep-*/*/s*/eval.json"))
 SWEEP_PAIRS = [(run, which) for run in SWEEP_RUNS for which in RECORDS]
-SWEEP_EPISODES = 2                             # re-run episodes per record: many records, the same checks
+SWEEP_EPISODES = EPISODES                      # re-run episodes per record: a majority needs five
 
 
 @pytest.mark.parametrize("run,which", SWEEP_PAIRS,
@@ -206,7 +199,7 @@ def test_committed_sweep_evaluation_is_of_its_run_and_reproduces(run, which):
     assert (meta["algo"], meta["env"]) == (config["run"]["algo"], config["run"]["env"]) == (sweep["algo"], sweep["env"])
     assert run.name == f"s{config['run']['seed']}" and config["run"]["seed"] in sweep["seeds"]
     assert record["episodes"] == len(record["returns"]) == 100
-    if made_here(record):
+    if same_path_as(record):
         check_behaviour(policy, record, name, exact=True, episodes=SWEEP_EPISODES)
     check_behaviour(policy, record, name, exact=False, episodes=SWEEP_EPISODES)
 

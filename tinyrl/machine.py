@@ -102,11 +102,23 @@ def numeric_key(fp: dict) -> str | None:
     return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def same_path_as(record: dict, fp: dict | None = None) -> bool:
+    """Was ``record`` (an evaluation record: tinyrl eval --out) made, or reproduced to every digit, on a
+    machine with this one's numeric path (``fp``, default this process's fingerprint)? Only then may a
+    re-run be held to every digit of it."""
+    here = numeric_key(fp if fp is not None else fingerprint())
+    made = record.get("machine") if isinstance(record.get("machine"), dict) else {}
+    keys = {made.get("key")} | {r.get("machine", {}).get("key") for r in record.get("reproduced", [])}
+    return here is not None and here in keys
+
+
 def describe(fp: dict) -> str:
     """One line for a reader: 'Intel Xeon …, x86_64, NumPy SIMD X86_V3+X86_V4, OpenBLAS SkylakeX, 1 thread'."""
     if not isinstance(fp, dict) or fp.get("cpu") is None:
         return "unknown machine"
-    simd = "+".join(fp.get("numpy_simd") or []) or "baseline only"
+    simd = fp.get("numpy_simd")
+    simd = "unknown" if simd is None else "+".join(simd) or "baseline only"
+    blas = f"{fp['blas']} {fp.get('blas_kernel')} kernel" if fp.get("blas") else "BLAS kernel unknown"
     threads = fp.get("blas_threads")
-    return (f"{fp['cpu']}, {fp.get('arch')}, NumPy {fp.get('numpy')} SIMD {simd}, {fp.get('blas')} "
-            f"{fp.get('blas_kernel')} kernel, {threads} BLAS thread{'s' if threads != 1 else ''}")
+    return (f"{fp['cpu']}, {fp.get('arch')}, NumPy {fp.get('numpy')} SIMD {simd}, {blas}, "
+            f"{threads} BLAS thread{'s' if threads != 1 else ''}")
