@@ -47,7 +47,15 @@ import numpy as np
 from .agents import AGENTS
 from .agents.base import FLAG, TEXT, Valid, check_values, integer, number
 from .buffers import ReplayBuffer
-from .checkpoint import atomic_write_bytes, atomic_write_text, load_npz, read_meta, remove_stale_temp, save_npz
+from .checkpoint import (
+    TMP_SUFFIX,
+    atomic_write_bytes,
+    atomic_write_text,
+    load_npz,
+    read_meta,
+    remove_stale_temp,
+    save_npz,
+)
 from .envs import ActionScaler, EnvRunner, input_dim, is_goal_env, make_env, obs_layout, reset_keeps_state
 from .errors import DivergedError, TinyRLError
 from .evaluate import evaluate
@@ -243,6 +251,11 @@ def new_run(algo: str, env_id: str, out: Path, seed: int = 0, use_preset: bool =
     return out
 
 
+# What a run stopped before its first checkpoint may hold, besides stale temporary files: its own files,
+# its lock, and the log a sweep keeps beside it (tinyrl.sweep).
+RESTARTABLE = {*RUN_FILES, ".lock", "train.log"} - {"checkpoint.npz"}
+
+
 def _check_new_folder(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise TinyRLError(f"--out {out} is a file, not a folder")
@@ -360,9 +373,10 @@ def train(run_dir, steps: int | None = None, progress: bool = True, changes: dic
     Returns a summary; ``summary["stopped"]`` is True when SIGINT/SIGTERM stopped it early (after a
     checkpoint was written)."""
     run_dir = Path(run_dir)
-    _read_config(run_dir)                                # "not a run folder" before anything else
+    _check_restart_loses_nothing(run_dir, _read_config(run_dir))   # before the lock: a refusal leaves no file
     with _RunLock(run_dir):
         config = _read_config(run_dir)
+        _check_restart_loses_nothing(run_dir, config)    # again, now that no other process can write here
         ckpt_path = run_dir / "checkpoint.npz"
         at_step = int(read_meta(ckpt_path, what="checkpoint").get("step", 0)) if ckpt_path.exists() else 0
         if changes:
@@ -379,6 +393,44 @@ def train(run_dir, steps: int | None = None, progress: bool = True, changes: dic
         for folder in (run_dir, run_dir / "snapshots"):
             remove_stale_temp(folder)                    # left by a process killed while writing
         return _train(run_dir, run, agent_settings, progress)
+
+
+def _check_restart_loses_nothing(run_dir: Path, config: dict) -> None:
+    """A run without checkpoint.npz starts again from step 0, over its logs and policy files. That loses
+    nothing only for a run stopped before its first checkpoint was due (step min(checkpoint_every,
+    steps)): the restart writes the same rows and files again. Logs that reach further belong to a
+    finished run (every results/ folder is one, exported without its checkpoint) or to one whose
+    checkpoint was removed: a TinyRLError, before anything is written. So is a folder holding files a run
+    does not write (eval.json, curve.png, notes): a curated record, not a run to start over."""
+    if (run_dir / "checkpoint.npz").exists():
+        return
+    run, _ = _parse_config(config, run_dir / "config.json")
+    due = min(run.checkpoint_every, run.steps)
+    # The progress row of step `due` is written just before its checkpoint, so that row already means the
+    # checkpoint was written; an episode ending at step `due` is logged before that step's evaluation (a
+    # second Ctrl-C can stop the run inside it), so such a row may be there without a checkpoint.
+    for name, last_redone in (("progress.csv", due - 1), ("episodes.csv", due)):
+        reached = _last_logged_step(run_dir / name)
+        if reached > last_redone:
+            raise TinyRLError(f"{run_dir} has no checkpoint.npz, but its {name} reaches step {reached} (the first "
+                              f"checkpoint was due at step {due}): it is a finished run, or its checkpoint was "
+                              "removed, and --resume would train it again from step 0 over its logs and policies. "
+                              "Start a new run instead (or move its progress.csv and episodes.csv away to train "
+                              "this folder again from the start)")
+    others = sorted(p.name for p in run_dir.iterdir() if p.name not in RESTARTABLE and not p.name.endswith(TMP_SUFFIX))
+    if others:
+        raise TinyRLError(f"{run_dir} has no checkpoint.npz and holds files a run does not write "
+                          f"({', '.join(others)}): it is not a run stopped before its first checkpoint, and "
+                          "--resume would start it from step 0 beside them. Start a new run instead "
+                          "(tinyrl train ALGO --env ENV --out NEW)")
+
+
+def _last_logged_step(path: Path) -> int:
+    """The largest step in the first column of a CSV log (0 if none); rows that do not parse are skipped."""
+    if not path.is_file():
+        return 0
+    steps = [line.split(b",", 1)[0].strip() for line in path.read_bytes().splitlines()]
+    return max((int(step) for step in steps if step.isdigit()), default=0)
 
 
 def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> dict:

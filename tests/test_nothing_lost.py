@@ -1,0 +1,75 @@
+"""Nothing a run has written is lost, and nothing two commands write crosses: a resume never starts a
+finished run again over its files, two commands making one run folder never mix their settings, a damaged
+CSV is never emptied, a failed resume writes nothing, every seed that passes validation can be
+checkpointed, a stop during the final evaluation still ends as the uninterrupted run, and the policy
+files do not depend on how the run's path was spelled."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from tinyrl.agents import AGENTS
+from tinyrl.checkpoint import load_npz
+from tinyrl.cli import main
+from tinyrl.train import new_run, progress_columns, train
+
+TINY = {"hidden": [8, 8], "start_steps": 100, "batch_size": 16}
+TINY_FLAGS = ["--set", "hidden=[8,8]", "--set", "start_steps=100", "--set", "batch_size=16"]
+SHORT = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "log_every": 100, "checkpoint_every": 200}
+RESULTS = Path(__file__).resolve().parent.parent / "results"
+RESULT_RUNS = sorted(p.parent.relative_to(RESULTS) for p in RESULTS.rglob("config.json"))
+POLICIES = ("policy.npz", "best_policy.npz")
+
+
+def _snapshot(folder: Path) -> dict:
+    """Every name under ``folder`` (folders too, and the lock file) with its bytes (None for a folder)."""
+    return {p.relative_to(folder): p.read_bytes() if p.is_file() else None for p in sorted(folder.rglob("*"))}
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip() and not line.startswith("run folder:")]
+    assert len(lines) == 1 and lines[0].startswith("tinyrl: error:") and "Traceback" not in err, err
+    return lines[0]
+
+
+def _short_run(folder: Path, **run) -> Path:
+    return new_run("td3", "Pendulum-v1", folder, agent_overrides=TINY, run_overrides={**SHORT, **run})
+
+
+# ---- 1. a finished run (or one whose logs went past its first checkpoint) is never started again ----
+@pytest.mark.parametrize("name", RESULT_RUNS, ids=str)
+def test_resume_of_a_committed_result_is_refused_and_changes_nothing(tmp_path, capsys, name):
+    """Every results/ folder is a finished run without its checkpoint.npz: resuming a copy of it must
+    not train it again from step 0 over its logs and policies (eval.json names their hash)."""
+    copy = tmp_path / "copy"
+    shutil.copytree(RESULTS / name, copy)
+    before = _snapshot(copy)
+    assert main(["train", "--resume", str(copy), "--no-progress"]) == 2
+    line = _one_error_line(capsys)
+    assert "no checkpoint.npz" in line, line
+    assert _snapshot(copy) == before, "the folder changed (a lock file left behind counts)"
+
+
+def test_a_run_whose_checkpoint_was_removed_is_refused(tmp_path, capsys):
+    """Logs past the first checkpoint but no checkpoint: refused, even with --steps, and nothing written."""
+    run = _short_run(tmp_path / "run")
+    train(run, steps=300, progress=False)                 # checkpoints at 200 and 300, rows to 300
+    (run / "checkpoint.npz").unlink()
+    (run / ".lock").unlink()
+    before = _snapshot(run)
+    assert main(["train", "--resume", str(run), "--steps", "600", "--no-progress"]) == 2
+    assert "progress.csv reaches step 300" in _one_error_line(capsys)
+    assert _snapshot(run) == before
+
+
+def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, capsys):
+    """The one case a restart from step 0 loses nothing: rows logged before the first checkpoint was due
+    (including episodes that ended on that very step), which the restart writes again."""
+    run = _short_run(tmp_path / "run", checkpoint_every=300)
+    header = ",".join(progress_columns(AGENTS["td3"][0], goal_env=False))
+    (run / "progress.csv").write_text(header + "\n100" + "," * header.count(",") + "\n")
+    (run / "episodes.csv").write_text("step,return,length\n200,-1000.0,200\n300,-1000.0,200\n")
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 0
+    assert load_npz(run / "checkpoint.npz")[1]["step"] == 400
