@@ -4,14 +4,17 @@ CSV is never emptied, a failed resume writes nothing, every seed that passes val
 checkpointed, a stop during the final evaluation still ends as the uninterrupted run, and the policy
 files do not depend on how the run's path was spelled."""
 
+import json
 import shutil
 from pathlib import Path
 
 import pytest
 
+import tinyrl.train as train_module
 from tinyrl.agents import AGENTS
 from tinyrl.checkpoint import load_npz
 from tinyrl.cli import main
+from tinyrl.errors import TinyRLError
 from tinyrl.train import new_run, progress_columns, train
 
 TINY = {"hidden": [8, 8], "start_steps": 100, "batch_size": 16}
@@ -73,3 +76,47 @@ def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, capsys)
     (run / "episodes.csv").write_text("step,return,length\n200,-1000.0,200\n300,-1000.0,200\n")
     assert main(["train", "--resume", str(run), "--no-progress"]) == 0
     assert load_npz(run / "checkpoint.npz")[1]["step"] == 400
+
+
+# ---- 2. two commands making the same run folder: exactly one wins ------------------------------------
+def test_a_run_folder_made_by_another_command_meanwhile_is_not_overwritten(tmp_path, monkeypatch):
+    """Command A checks the folder, then builds its agent (slow); command B makes the same folder in the
+    meantime. A must be refused, and config.json stays B's, which is what trains."""
+    out = tmp_path / "run"
+    build = train_module.build
+    calls = []
+
+    def build_while_another_command_makes_the_folder(run, agent_settings):
+        calls.append(run)
+        if len(calls) == 1:
+            new_run("td3", "Pendulum-v1", out, agent_overrides={**TINY, "tau": 0.02}, run_overrides=SHORT)
+        return build(run, agent_settings)
+
+    monkeypatch.setattr(train_module, "build", build_while_another_command_makes_the_folder)
+    with pytest.raises(TinyRLError, match="already holds a run"):
+        new_run("td3", "Pendulum-v1", out, agent_overrides={**TINY, "tau": 0.01}, run_overrides=SHORT)
+    monkeypatch.undo()
+    assert json.loads((out / "config.json").read_text())["agent"]["tau"] == 0.02
+
+
+def test_a_command_making_a_folder_another_is_writing_is_refused(tmp_path, monkeypatch, capsys):
+    """Command B comes while command A writes config.json: B is refused in one line (exit 2), A's config
+    stands and A trains with it."""
+    out = tmp_path / "run"
+    write = train_module.atomic_write_text
+    started, answers = [], []
+
+    def write_while_another_command_starts(path, text):
+        if not started:
+            started.append(path)
+            answers.append(main(["train", "td3", "--env", "Pendulum-v1", "--steps", "400", "--set", "tau=0.02",
+                                 *TINY_FLAGS, "--out", str(out), "--no-progress"]))
+        write(path, text)
+
+    monkeypatch.setattr(train_module, "atomic_write_text", write_while_another_command_starts)
+    new_run("td3", "Pendulum-v1", out, agent_overrides={**TINY, "tau": 0.01}, run_overrides=SHORT)
+    monkeypatch.undo()
+    assert answers == [2]
+    _one_error_line(capsys)
+    assert json.loads((out / "config.json").read_text())["agent"]["tau"] == 0.01
+    assert train(out, progress=False)["step"] == 400

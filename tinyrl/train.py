@@ -240,13 +240,24 @@ def new_run(algo: str, env_id: str, out: Path, seed: int = 0, use_preset: bool =
     created = [d for d in (out, *out.parents) if not d.exists()]     # what a failure must take away again
     try:
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "config.json", json.dumps(config, indent=2) + "\n")
-    except OSError as e:
+        # Two commands making this folder at once (both passed the check above): under the run's lock, one
+        # writes its config.json and the other is refused, by the lock or by the check made again here.
+        with _RunLock(out) as lock:
+            _check_new_folder(out)
+            try:
+                atomic_write_text(out / "config.json", json.dumps(config, indent=2) + "\n")
+            except OSError:
+                if out in created:                   # our own folder, and we hold its lock: no one else is in it
+                    lock.path.unlink(missing_ok=True)
+                raise
+    except (OSError, TinyRLError) as e:
         for d in created:                            # deepest first; rmdir only ever removes empty folders
             try:
                 d.rmdir()
             except OSError:
                 pass
+        if isinstance(e, TinyRLError):
+            raise
         raise TinyRLError(f"cannot create the run folder {out}: {e.strerror or e}") from None
     return out
 
