@@ -120,3 +120,46 @@ def test_a_command_making_a_folder_another_is_writing_is_refused(tmp_path, monke
     _one_error_line(capsys)
     assert json.loads((out / "config.json").read_text())["agent"]["tau"] == 0.01
     assert train(out, progress=False)["step"] == 400
+
+
+# ---- 3. a damaged CSV is an error, never emptied; a failed resume writes nothing ---------------------
+@pytest.mark.parametrize("name", ["progress.csv", "episodes.csv"])
+def test_a_changed_csv_header_is_an_error_and_no_row_is_dropped(tmp_path, capsys, name):
+    run = _short_run(tmp_path / "run")
+    train(run, steps=300, progress=False)
+    data = (run / name).read_bytes()
+    (run / name).write_bytes(data.replace(b",", b";", 1))           # one byte of the header
+    before = _snapshot(run)
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 2
+    line = _one_error_line(capsys)
+    assert name in line and "header" in line, line
+    assert _snapshot(run) == before
+
+
+@pytest.mark.parametrize("name,row", [("progress.csv", 2), ("episodes.csv", 1)])
+def test_a_corrupt_row_before_the_checkpoint_is_an_error_and_no_row_is_dropped(tmp_path, capsys, name, row):
+    run = _short_run(tmp_path / "run")
+    train(run, steps=300, progress=False)
+    lines = (run / name).read_bytes().splitlines(keepends=True)
+    lines[row] = b"x" + lines[row][1:]                                # a step that is not a number
+    (run / name).write_bytes(b"".join(lines))
+    before = _snapshot(run)
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 2
+    line = _one_error_line(capsys)
+    assert f"{name} line {row + 1}" in line, line
+    assert _snapshot(run) == before
+
+
+def test_a_failed_resume_does_not_change_config_json(tmp_path, capsys):
+    """A checkpoint whose metadata reads but whose arrays are damaged: --resume --steps fails (twice)
+    and config.json holds no change for either attempt."""
+    run = _short_run(tmp_path / "run")
+    train(run, steps=200, progress=False)
+    ckpt = bytearray((run / "checkpoint.npz").read_bytes())
+    ckpt[len(ckpt) // 2] ^= 0xFF                                     # inside the replay buffer's arrays
+    (run / "checkpoint.npz").write_bytes(bytes(ckpt))
+    config = (run / "config.json").read_bytes()
+    for _ in range(2):
+        assert main(["train", "--resume", str(run), "--steps", "600", "--no-progress"]) == 2
+        assert "corrupt" in _one_error_line(capsys)
+    assert (run / "config.json").read_bytes() == config

@@ -39,6 +39,7 @@ import platform
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -377,9 +378,10 @@ def train(run_dir, steps: int | None = None, progress: bool = True, changes: dic
     """Train (or resume) the run in ``run_dir`` until ``steps`` env steps (default: its config's).
 
     ``steps`` is for this call only. ``changes`` ({"run": {...}, "agent": {...}}, what ``tinyrl train
-    --resume`` was given) are settings to change from here on: those in ``RESUMABLE`` are checked,
-    saved in config.json (with the step they took effect at, under "changes") and reported; any other
-    that differs from the run's own is a TinyRLError, before anything is written.
+    --resume`` was given) are settings to change from here on: those in ``RESUMABLE`` are checked, and
+    once the checkpoint has loaded and the logs have been checked (so only a resume that goes on records
+    them), saved in config.json (with the step they took effect at, under "changes") and reported; any
+    other that differs from the run's own is a TinyRLError, before anything is written.
 
     Returns a summary; ``summary["stopped"]`` is True when SIGINT/SIGTERM stopped it early (after a
     checkpoint was written)."""
@@ -390,8 +392,9 @@ def train(run_dir, steps: int | None = None, progress: bool = True, changes: dic
         _check_restart_loses_nothing(run_dir, config)    # again, now that no other process can write here
         ckpt_path = run_dir / "checkpoint.npz"
         at_step = int(read_meta(ckpt_path, what="checkpoint").get("step", 0)) if ckpt_path.exists() else 0
+        save_changes = None
         if changes:
-            config = _apply_changes(run_dir, config, changes, at_step)
+            config, save_changes = _apply_changes(run_dir, config, changes, at_step)
         run, agent_settings = _parse_config(config, run_dir / "config.json")
         if steps is not None:
             try:
@@ -403,7 +406,7 @@ def train(run_dir, steps: int | None = None, progress: bool = True, changes: dic
                               f"to go on, ask for more (--steps)")
         for folder in (run_dir, run_dir / "snapshots"):
             remove_stale_temp(folder)                    # left by a process killed while writing
-        return _train(run_dir, run, agent_settings, progress)
+        return _train(run_dir, run, agent_settings, progress, save_changes)
 
 
 def _check_restart_loses_nothing(run_dir: Path, config: dict) -> None:
@@ -444,9 +447,11 @@ def _last_logged_step(path: Path) -> int:
     return max((int(step) for step in steps if step.isdigit()), default=0)
 
 
-def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> dict:
-    """Check the settings asked for on resume against the run's own; save and report those that may
-    change (``RESUMABLE``); -> the updated config. Values equal to the run's own are no change."""
+def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> tuple[dict, Callable | None]:
+    """Check the settings asked for on resume against the run's own (``RESUMABLE`` may change): -> the
+    updated config, and a function that saves it in config.json and reports the change (None when
+    nothing changes). Nothing is written here: the caller saves once the resume is sure to go on. Values
+    equal to the run's own are no change."""
     algo = config["run"].get("algo")
     if algo not in AGENTS:
         raise TinyRLError(f"{run_dir / 'config.json'}: unknown algorithm {algo!r}")
@@ -477,22 +482,28 @@ def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> 
             done.setdefault(part, {})[key] = [old, value]
             said.append(f"{key} {value!r} (was {old!r})")
     if not done:
-        return config
+        return config, None
     config = {**config, **updated, "changes": [*config.get("changes", []), {"step": at_step, **done}]}
-    atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
-    _note(f"resuming {run_dir} at step {at_step} with " + ", ".join(said) + " (saved in config.json)")
-    return config
+
+    def save():
+        atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
+        _note(f"resuming {run_dir} at step {at_step} with " + ", ".join(said) + " (saved in config.json)")
+    return config, save
 
 
-def _train(run_dir: Path, run: RunConfig, agent_settings: dict, progress: bool) -> dict:
+def _train(run_dir: Path, run: RunConfig, agent_settings: dict, progress: bool,
+           save_changes: Callable | None = None) -> dict:
     env, agent = build(run, agent_settings)
     try:
-        return _loop(run_dir, run, env, agent, progress)
+        return _loop(run_dir, run, env, agent, progress, save_changes)
     finally:
         env.close()
 
 
-def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool) -> dict:
+def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool, save_changes: Callable | None = None) -> dict:
+    """The training loop, from the checkpoint if there is one. Everything is read and checked (the
+    checkpoint, the episode replay, the logs) before the first write: ``save_changes`` (the settings a
+    resume changes), then the logs cut back to the checkpoint."""
     ckpt_path = run_dir / "checkpoint.npz"
     # An episode must not depend on the episodes before it (or a resumed run could not repeat it): where
     # an env's reset keeps simulator state, each episode gets a new env (see EnvRunner). Each evaluation
@@ -529,17 +540,25 @@ def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool) -> dict:
             init_from_run(agent, env, run.init_from)
         runner = EnvRunner(env, seed=run.seed, reward_min=run.reward_min, make_env=fresh)
     step = int(state["step"])
-    dropped = _truncate_csv(run_dir / "progress.csv", step) + _truncate_csv(run_dir / "episodes.csv", step)
+    goal_env = is_goal_env(env)
+    layout = obs_layout(env)
+    logs = {run_dir / "progress.csv": progress_columns(agent, goal_env),
+            run_dir / "episodes.csv": ["step", "return", "length"] + (["success"] if goal_env else [])}
+    kept = {path: _kept_rows(path, step, columns) for path, columns in logs.items()}    # both checked first
+    if save_changes is not None:
+        save_changes()
+    dropped = 0
+    for path, (data, count) in kept.items():
+        if data is not None:
+            atomic_write_bytes(path, data)
+        dropped += count
     if dropped:
         where = f"the checkpoint at step {step}" if step else "step 0 (there was no checkpoint yet)"
         _note(f"resuming from {where}: dropped {dropped} CSV rows logged after it")
     if step >= run.steps:
         _note(f"the run in {run_dir} is already at step {step} of {run.steps}; nothing to do (extend it "
               f"with --resume {run_dir} --steps N)")
-    goal_env = is_goal_env(env)
-    layout = obs_layout(env)
-    progress_log = _CsvLog(run_dir / "progress.csv", progress_columns(agent, goal_env))
-    episode_log = _CsvLog(run_dir / "episodes.csv", ["step", "return", "length"] + (["success"] if goal_env else []))
+    progress_log, episode_log = (_CsvLog(path, columns) for path, columns in logs.items())
     recent = list(state["recent"])                      # returns of the last 10 training episodes
     recent_success = list(state.get("recent_success", []))   # and, for goal tasks, their successes
     best = state["best_eval"] if state["best_eval"] is not None else -math.inf
@@ -750,35 +769,55 @@ class _CsvLog:
         self.file.close()
 
 
-def _truncate_csv(path: Path, step: int) -> int:
+def _truncate_csv(path: Path, step: int, columns: list[str] | None = None) -> int:
     """On resume, drop the rows logged after the checkpoint at ``step`` (the run goes on from there),
     and a last row a kill cut short (no line end): -> how many rows were dropped. The kept lines keep
-    their bytes, and the file is rewritten atomically, so a kill here loses nothing either."""
+    their bytes, and the file is rewritten atomically, so a kill here loses nothing either. What is
+    checked, and refused, first: see ``_kept_rows``."""
+    data, dropped = _kept_rows(path, step, columns)
+    if data is not None:
+        atomic_write_bytes(path, data)
+    return dropped
+
+
+def _kept_rows(path: Path, step: int, columns: list[str] | None = None) -> tuple[bytes | None, int]:
+    """What ``_truncate_csv`` keeps of a CSV log: -> (the kept lines, or None if every line is kept; how
+    many rows go). Nothing logged before the checkpoint ever goes: a header that is not ``columns`` (if
+    given), or a row that cannot be read (its step not a number, or a row of another width) before the
+    first row logged after the checkpoint, is a TinyRLError naming the file and the line."""
     if not path.exists():
-        return 0
-    data = path.read_bytes()
-    lines = data.splitlines(keepends=True)
+        return None, 0
+    lines = path.read_bytes().splitlines(keepends=True)
     if not lines:
-        return 0
+        return None, 0
     partial = not lines[-1].endswith(b"\n")
     if partial:
         lines.pop()
     kept, dropped = lines[:1], int(partial and len(lines) > 0)
     if lines:
-        width = len(next(csv.reader([lines[0].decode(errors="replace")]), []))
-        for line in lines[1:]:
+        header = next(csv.reader([lines[0].decode(errors="replace")]), [])
+        if columns is not None and header != columns:
+            raise TinyRLError(f"{path}: its header is not the one this run writes (it reads {','.join(header)!r}, "
+                              f"expected {','.join(columns)!r}); nothing was changed. Put the expected header "
+                              "back (or move the file away to start a new log) and resume again")
+        after = step == 0                            # every row is logged at a step ≥ 1
+        for line_number, line in enumerate(lines[1:], start=2):
             row = next(csv.reader(io.StringIO(line.decode(errors="replace"))), [])
             try:
-                ok = len(row) == width and int(row[0]) <= step
+                row_step = int(row[0]) if len(row) == len(header) else None
             except ValueError:
-                ok = False
-            if ok:
-                kept.append(line)
-            else:
+                row_step = None
+            if row_step is None and not after:
+                text = line.decode(errors="replace").strip()
+                raise TinyRLError(f"{path} line {line_number} cannot be read ({text!r}), and it was logged "
+                                  f"before the checkpoint at step {step}, so it is not dropped; nothing was "
+                                  "changed. Mend or delete that line and resume again")
+            if row_step is None or row_step > step:
+                after = True
                 dropped += 1
-    if partial or dropped:
-        atomic_write_bytes(path, b"".join(kept))
-    return dropped
+            else:
+                kept.append(line)
+    return (b"".join(kept) if partial or dropped else None), dropped
 
 
 def eval_policy_path(path, env_id: str | None, episodes: int, seed: int, stop=None):
