@@ -15,7 +15,7 @@ from tinyrl.agents import AGENTS
 from tinyrl.checkpoint import load_npz
 from tinyrl.cli import main
 from tinyrl.errors import TinyRLError
-from tinyrl.train import new_run, progress_columns, train
+from tinyrl.train import RunConfig, new_run, progress_columns, train
 
 TINY = {"hidden": [8, 8], "start_steps": 100, "batch_size": 16}
 TINY_FLAGS = ["--set", "hidden=[8,8]", "--set", "start_steps=100", "--set", "batch_size=16"]
@@ -163,3 +163,25 @@ def test_a_failed_resume_does_not_change_config_json(tmp_path, capsys):
         assert main(["train", "--resume", str(run), "--steps", "600", "--no-progress"]) == 2
         assert "corrupt" in _one_error_line(capsys)
     assert (run / "config.json").read_bytes() == config
+
+
+# ---- 4. seeds: what the generators and the checkpoint hold -------------------------------------------
+def test_the_largest_seed_trains_and_checkpoints_and_one_more_is_refused(tmp_path, capsys):
+    """The run's seed is saved in the checkpoint as a uint64 array (EnvRunner.state_dict): 2**64 − 1 is
+    the largest that trains, checkpoints and resumes; 2**64 is refused before any folder exists."""
+    largest = 2**64 - 1
+    run = new_run("td3", "Pendulum-v1", tmp_path / "largest", seed=largest, agent_overrides=TINY,
+                  run_overrides={**SHORT, "steps": 300})
+    train(run, steps=200, progress=False)
+    assert int(load_npz(run / "checkpoint.npz")[0]["runner/seed"]) == largest
+    assert train(run, progress=False)["step"] == 300
+    capsys.readouterr()
+    for argv in (["train", "td3", "--env", "Pendulum-v1", "--seed", str(largest + 1)],
+                 ["sweep", "td3", "--env", "Pendulum-v1", "--seeds", f"0,{largest + 1}"]):
+        argv += ["--steps", "200", *TINY_FLAGS, "--out", str(tmp_path / "over"), "--no-progress"]
+        assert main(argv) == 2
+        line = _one_error_line(capsys)
+        assert str(largest + 1) in line and str(largest) in line, line
+        assert not (tmp_path / "over").exists()
+    with pytest.raises(ValueError, match="seed"):
+        RunConfig.from_dict({"seed": largest + 1})

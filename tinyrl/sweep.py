@@ -69,7 +69,10 @@ LOCKED = "another tinyrl process is training in"
 # Reading the command line: seeds, grids, settings and their types
 # ----------------------------------------------------------------------------------------------------
 def parse_seeds(text: str) -> list[int]:
-    """"0-9" -> [0, 1, …, 9]; "0,3,7" -> [0, 3, 7]; "0-4,10-14" both; each seed a non-negative integer."""
+    """"0-9" -> [0, 1, …, 9]; "0,3,7" -> [0, 3, 7]; "0-4,10-14" both; each seed an integer in [0,
+    SEED_MAX] (tinyrl.train.SEED_MAX: what a checkpoint holds)."""
+    from .train import SEED_MAX
+
     seeds: list[int] = []
     for part in str(text).split(","):
         part = part.strip()
@@ -80,6 +83,9 @@ def parse_seeds(text: str) -> list[int]:
         first, last = int(match[1]), int(match[2] if match[2] is not None else match[1])
         if last < first:
             raise TinyRLError(f"--seeds '{text}': the range {part} runs backwards; write {last}-{first}")
+        if last > SEED_MAX:
+            raise TinyRLError(f"--seeds '{text}': seed {last} is too large; a seed must be an integer in "
+                              f"[0, {SEED_MAX}]")
         seeds.extend(range(first, last + 1))
     repeated = sorted({s for s in seeds if seeds.count(s) > 1})
     if repeated:

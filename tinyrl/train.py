@@ -66,6 +66,11 @@ from .normalizer import Normalizer
 from .policy import load_policy, save_policy
 from .presets import preset
 
+SEED_MAX = 2**64 - 1
+"""The largest run seed. The generators take any integer ≥ 0 (``np.random.default_rng(seed)``, the
+buffer's ``default_rng([seed, 1])``, ``SeedSequence(seed, spawn_key=(i,))`` per episode), but a checkpoint
+holds the seed as an array (``EnvRunner.state_dict``), and NumPy's widest integer is uint64."""
+
 GLOSSARY = {
     "step": "environment steps so far",
     "episodes": "training episodes finished so far",
@@ -100,7 +105,7 @@ class RunConfig:
     env: str = "Pendulum-v1"
     """Gymnasium environment id."""
     seed: int = 0
-    """Seeds the agent's generator (init, noise, sampling) and the first env reset."""
+    """Seeds the agent's generator (init, noise, sampling) and the first env reset; at most ``SEED_MAX``."""
     steps: int = 20_000
     """Total environment steps."""
     eval_every: int = 2_000
@@ -124,7 +129,7 @@ class RunConfig:
 
     # The type and range of every field above (see tinyrl.agents.base.Valid).
     VALID = {
-        "algo": TEXT, "env": TEXT, "seed": integer(0), "steps": integer(1), "eval_every": integer(1),
+        "algo": TEXT, "env": TEXT, "seed": integer(0, SEED_MAX), "steps": integer(1), "eval_every": integer(1),
         "eval_episodes": integer(1), "eval_seed": integer(0), "log_every": integer(1),
         "checkpoint_every": integer(1), "reward_min": number(nullable=True), "keep_snapshots": FLAG,
         "init_from": Valid("str", nullable=True),

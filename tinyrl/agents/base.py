@@ -42,13 +42,13 @@ class Valid:
         """What is allowed, in words: "an integer ≥ 1", "a number in (0, 1]", "one of 'ou', 'gaussian'"."""
         if self.kind in ("int", "float"):
             what = "an integer" if self.kind == "int" else "a number"
-            lo, hi = self.low, self.high
-            if lo is not None and hi is not None:
-                text = f"{what} in {'(' if self.open_low else '['}{lo:g}, {hi:g}{')' if self.open_high else ']'}"
-            elif lo is not None:
-                text = f"{what} {'>' if self.open_low else '≥'} {lo:g}"
-            elif hi is not None:
-                text = f"{what} {'<' if self.open_high else '≤'} {hi:g}"
+            lo, hi = (f"{x}" if self.kind == "int" else f"{x:g}" for x in (self.low, self.high))   # 2**64 − 1 whole
+            if self.low is not None and self.high is not None:
+                text = f"{what} in {'(' if self.open_low else '['}{lo}, {hi}{')' if self.open_high else ']'}"
+            elif self.low is not None:
+                text = f"{what} {'>' if self.open_low else '≥'} {lo}"
+            elif self.high is not None:
+                text = f"{what} {'<' if self.open_high else '≤'} {hi}"
             else:
                 text = f"{what} (finite)" if self.kind == "float" else what
         elif self.kind == "bool":
