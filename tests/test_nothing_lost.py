@@ -5,7 +5,9 @@ checkpointed, a stop during the final evaluation still ends as the uninterrupted
 files do not depend on how the run's path was spelled."""
 
 import json
+import os
 import shutil
+import signal
 from pathlib import Path
 
 import pytest
@@ -15,6 +17,7 @@ from tinyrl.agents import AGENTS
 from tinyrl.checkpoint import load_npz
 from tinyrl.cli import main
 from tinyrl.errors import TinyRLError
+from tinyrl.policy import policy_sha256
 from tinyrl.train import RunConfig, new_run, progress_columns, train
 
 TINY = {"hidden": [8, 8], "start_steps": 100, "batch_size": 16}
@@ -185,3 +188,48 @@ def test_the_largest_seed_trains_and_checkpoints_and_one_more_is_refused(tmp_pat
         assert not (tmp_path / "over").exists()
     with pytest.raises(ValueError, match="seed"):
         RunConfig.from_dict({"seed": largest + 1})
+
+
+# ---- 5. a stop during the final evaluation ends as the uninterrupted run ------------------------------
+def _final_evaluation_interrupted(monkeypatch, how):
+    """Make the second evaluation (the final one of SHORT) see a Ctrl-C: ``signal`` sends SIGINT to this
+    process as the evaluation starts (the first Ctrl-C), ``raise`` raises KeyboardInterrupt in it (the
+    second)."""
+    evaluate = train_module.evaluate
+    calls = []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            if how == "raise":
+                raise KeyboardInterrupt
+            os.kill(os.getpid(), signal.SIGINT)
+        return evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "evaluate", interrupted)
+
+
+def _assert_same_files(ref: Path, run: Path):
+    for name in ("episodes.csv", *POLICIES):
+        assert (ref / name).read_bytes() == (run / name).read_bytes(), f"{name} differs"
+    snaps = sorted(os.listdir(ref / "snapshots"))
+    assert snaps == sorted(os.listdir(run / "snapshots"))
+    for name in snaps:
+        assert policy_sha256(ref / "snapshots" / name) == policy_sha256(run / "snapshots" / name), name
+    assert load_npz(run / "policy.npz")[1]["eval_mean"] is not None
+
+
+@pytest.mark.parametrize("how", ["signal", "raise"])
+def test_a_stop_during_the_final_evaluation_ends_as_the_uninterrupted_run(tmp_path, monkeypatch, capsys, how):
+    template = _short_run(tmp_path / "template")
+    run = tmp_path / "run"                                 # both runs train in the same folder
+    shutil.copytree(template, run)
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 0
+    ref = run.rename(tmp_path / "reference")
+    shutil.copytree(template, run)
+    _final_evaluation_interrupted(monkeypatch, how)
+    code = main(["train", "--resume", str(run), "--no-progress"])
+    monkeypatch.undo()
+    assert code == (0 if how == "signal" else 130)      # the first Ctrl-C came with nothing left to do
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 0
+    _assert_same_files(ref, run)

@@ -654,7 +654,12 @@ def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool, save_change
                 if step % run.checkpoint_every == 0 or step == run.steps:
                     save_checkpoint()
                 bar.update(1)
-            stopped = flag.stop
+            # A stop asked during the last step's work (its final evaluation, say) came after nothing was left
+            # to do: the run ended as an uninterrupted one, and saving a policy without its evaluation over
+            # the final one would make it another file.
+            stopped = flag.stop and step < run.steps
+            if flag.stop and not stopped:
+                _note(f"the stop came during the last step's work; the run is complete (step {step})")
             if stopped:
                 save_checkpoint()
                 save_policies()
