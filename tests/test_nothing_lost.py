@@ -233,3 +233,27 @@ def test_a_stop_during_the_final_evaluation_ends_as_the_uninterrupted_run(tmp_pa
     assert code == (0 if how == "signal" else 130)      # the first Ctrl-C came with nothing left to do
     assert main(["train", "--resume", str(run), "--no-progress"]) == 0
     _assert_same_files(ref, run)
+
+
+# ---- 6. the policy files do not depend on how the run's path was spelled ------------------------------
+@pytest.mark.parametrize("spelling", ["dotdot", "relative", "symlink"])
+def test_resuming_through_another_spelling_of_the_path_gives_the_same_policies(tmp_path, monkeypatch, spelling):
+    template = _short_run(tmp_path / "template")
+    run = tmp_path / "run"
+    shutil.copytree(template, run)
+    train(run, steps=200, progress=False)
+    train(run, progress=False)
+    ref = run.rename(tmp_path / "reference")
+    shutil.copytree(template, run)
+    train(run, steps=200, progress=False)
+    if spelling == "dotdot":
+        other = tmp_path / "run" / ".." / "run"
+    elif spelling == "relative":
+        monkeypatch.chdir(tmp_path)
+        other = Path("run")
+    else:
+        other = tmp_path / "link"
+        other.symlink_to(run, target_is_directory=True)
+    train(other, progress=False)
+    for name in POLICIES:
+        assert policy_sha256(ref / name) == policy_sha256(run / name), name

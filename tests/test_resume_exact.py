@@ -119,7 +119,7 @@ def test_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path, env_id, steps
     template = new_run("td3", env_id, tmp_path / "template", agent_overrides=SMALL,
                        run_overrides={"steps": steps, "eval_every": 1000, "eval_episodes": 1, "log_every": 100,
                                       "checkpoint_every": 457})
-    run = tmp_path / "run"              # both runs train in this folder: policy files record their folder
+    run = tmp_path / "run"              # both runs train in this folder (policy files no longer record it)
     shutil.copytree(template, run)
     assert _run_with_kills(run, 0, None) == []
     ref = run.rename(tmp_path / "reference")

@@ -572,7 +572,6 @@ def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool, save_change
     sums = {k: [float(v[0]), int(v[1])] for k, v in state.get("sums", {}).items()}
     last_row_step, last_row_time = step, t0
     bar = _progress_bar(run, step, progress)
-    policy_meta = {"run": str(run_dir)}
 
     def check_policy():
         """The actor (and input normaliser) a policy file would hold: finite, and finite on stored data."""
@@ -597,7 +596,7 @@ def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool, save_change
         check_policy()
         save = dict(agent=agent, env_id=run.env, action_low=env.action_space.low,
                     action_high=env.action_space.high, layout=layout)
-        meta = {**policy_meta, "step": step, "eval_mean": eval_mean}
+        meta = {"step": step, "eval_mean": eval_mean}   # not the run's path: the same run, the same files
         save_policy(run_dir / "policy.npz", **save, extra=meta)
         if eval_mean is not None and run.keep_snapshots:
             (run_dir / "snapshots").mkdir(exist_ok=True)
