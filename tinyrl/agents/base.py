@@ -42,7 +42,8 @@ class Valid:
         """What is allowed, in words: "an integer ≥ 1", "a number in (0, 1]", "one of 'ou', 'gaussian'"."""
         if self.kind in ("int", "float"):
             what = "an integer" if self.kind == "int" else "a number"
-            lo, hi = (f"{x}" if self.kind == "int" else f"{x:g}" for x in (self.low, self.high))   # 2**64 − 1 whole
+            lo, hi = (f"{x}" if self.kind == "int" or x is None else f"{x:g}"        # ints whole: 2**64 − 1
+                      for x in (self.low, self.high))
             if self.low is not None and self.high is not None:
                 text = f"{what} in {'(' if self.open_low else '['}{lo}, {hi}{')' if self.open_high else ']'}"
             elif self.low is not None:
