@@ -72,10 +72,11 @@ def test_a_run_whose_checkpoint_was_removed_is_refused(tmp_path, capsys):
 
 def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, capsys):
     """The one case a restart from step 0 loses nothing: rows logged before the first checkpoint was due
-    (including episodes that ended on that very step), which the restart writes again."""
+    (including episodes that ended on that very step, and a last row a kill cut short), which the
+    restart writes again."""
     run = _short_run(tmp_path / "run", checkpoint_every=300)
     header = ",".join(progress_columns(AGENTS["td3"][0], goal_env=False))
-    (run / "progress.csv").write_text(header + "\n100" + "," * header.count(",") + "\n")
+    (run / "progress.csv").write_text(header + "\n100" + "," * header.count(",") + "\n99999,1")
     (run / "episodes.csv").write_text("step,return,length\n200,-1000.0,200\n300,-1000.0,200\n")
     assert main(["train", "--resume", str(run), "--no-progress"]) == 0
     assert load_npz(run / "checkpoint.npz")[1]["step"] == 400

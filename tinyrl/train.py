@@ -445,10 +445,12 @@ def _check_restart_loses_nothing(run_dir: Path, config: dict) -> None:
 
 
 def _last_logged_step(path: Path) -> int:
-    """The largest step in the first column of a CSV log (0 if none); rows that do not parse are skipped."""
+    """The largest step in the first column of a CSV log (0 if none); rows that do not parse are skipped,
+    and so is a last row a kill cut short (no line end), which a resume drops."""
     if not path.is_file():
         return 0
-    steps = [line.split(b",", 1)[0].strip() for line in path.read_bytes().splitlines()]
+    lines = path.read_bytes().splitlines(keepends=True)
+    steps = [line.split(b",", 1)[0].strip() for line in lines if line.endswith(b"\n")]
     return max((int(step) for step in steps if step.isdigit()), default=0)
 
 
