@@ -25,7 +25,11 @@ Runs that survive anything:
     after the checkpoint are dropped first. So a run killed at any moment (SIGKILL included) and resumed
     writes the same episodes.csv, progress.csv (but its timing columns) and policy files, byte for byte.
   • ``--resume`` can change only what does not touch the learning state (``RESUMABLE``); anything else
-    is an error, never silently ignored.
+    is an error, never silently ignored. The changes are saved once the checkpoint has loaded.
+  • Nothing logged is lost or crossed: a folder without a checkpoint whose logs a restart from step 0
+    would overwrite (a finished run, as every results/ folder) is refused, and so is a CSV log with
+    another header or an unreadable row before the checkpoint; a run folder is made under its lock, so
+    two commands making it at once cannot mix their settings.
 """
 
 from __future__ import annotations
