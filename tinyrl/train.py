@@ -25,7 +25,11 @@ Runs that survive anything:
     after the checkpoint are dropped first. So a run killed at any moment (SIGKILL included) and resumed
     writes the same episodes.csv, progress.csv (but its timing columns) and policy files, byte for byte.
   • ``--resume`` can change only what does not touch the learning state (``RESUMABLE``); anything else
-    is an error, never silently ignored.
+    is an error, never silently ignored. The changes are saved once the checkpoint has loaded.
+  • Nothing logged is lost or crossed: a folder without a checkpoint whose logs a restart from step 0
+    would overwrite (a finished run, as every results/ folder) is refused, and so is a CSV log with
+    another header or an unreadable row before the checkpoint; a run folder is made under its lock, so
+    two commands making it at once cannot mix their settings.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -46,7 +51,15 @@ import numpy as np
 from .agents import AGENTS
 from .agents.base import FLAG, TEXT, Valid, check_values, integer, number
 from .buffers import ReplayBuffer
-from .checkpoint import atomic_write_bytes, atomic_write_text, load_npz, read_meta, remove_stale_temp, save_npz
+from .checkpoint import (
+    TMP_SUFFIX,
+    atomic_write_bytes,
+    atomic_write_text,
+    load_npz,
+    read_meta,
+    remove_stale_temp,
+    save_npz,
+)
 from .envs import ActionScaler, EnvRunner, input_dim, is_goal_env, make_env, obs_layout, reset_keeps_state
 from .errors import DivergedError, TinyRLError
 from .evaluate import evaluate
@@ -56,6 +69,11 @@ from .nn import MLP
 from .normalizer import Normalizer
 from .policy import load_policy, save_policy
 from .presets import preset
+
+SEED_MAX = 2**64 - 1
+"""The largest run seed. The generators take any integer ≥ 0 (``np.random.default_rng(seed)``, the
+buffer's ``default_rng([seed, 1])``, ``SeedSequence(seed, spawn_key=(i,))`` per episode), but a checkpoint
+holds the seed as an array (``EnvRunner.state_dict``), and NumPy's widest integer is uint64."""
 
 GLOSSARY = {
     "step": "environment steps so far",
@@ -91,7 +109,7 @@ class RunConfig:
     env: str = "Pendulum-v1"
     """Gymnasium environment id."""
     seed: int = 0
-    """Seeds the agent's generator (init, noise, sampling) and the first env reset."""
+    """Seeds the agent's generator (init, noise, sampling) and the first env reset; at most ``SEED_MAX``."""
     steps: int = 20_000
     """Total environment steps."""
     eval_every: int = 2_000
@@ -115,7 +133,7 @@ class RunConfig:
 
     # The type and range of every field above (see tinyrl.agents.base.Valid).
     VALID = {
-        "algo": TEXT, "env": TEXT, "seed": integer(0), "steps": integer(1), "eval_every": integer(1),
+        "algo": TEXT, "env": TEXT, "seed": integer(0, SEED_MAX), "steps": integer(1), "eval_every": integer(1),
         "eval_episodes": integer(1), "eval_seed": integer(0), "log_every": integer(1),
         "checkpoint_every": integer(1), "reward_min": number(nullable=True), "keep_snapshots": FLAG,
         "init_from": Valid("str", nullable=True),
@@ -230,15 +248,31 @@ def new_run(algo: str, env_id: str, out: Path, seed: int = 0, use_preset: bool =
     created = [d for d in (out, *out.parents) if not d.exists()]     # what a failure must take away again
     try:
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "config.json", json.dumps(config, indent=2) + "\n")
-    except OSError as e:
+        # Two commands making this folder at once (both passed the check above): under the run's lock, one
+        # writes its config.json and the other is refused, by the lock or by the check made again here.
+        with _RunLock(out) as lock:
+            _check_new_folder(out)
+            try:
+                atomic_write_text(out / "config.json", json.dumps(config, indent=2) + "\n")
+            except OSError:
+                if out in created:                   # our own folder, and we hold its lock: no one else is in it
+                    lock.path.unlink(missing_ok=True)
+                raise
+    except (OSError, TinyRLError) as e:
         for d in created:                            # deepest first; rmdir only ever removes empty folders
             try:
                 d.rmdir()
             except OSError:
                 pass
+        if isinstance(e, TinyRLError):
+            raise
         raise TinyRLError(f"cannot create the run folder {out}: {e.strerror or e}") from None
     return out
+
+
+# What a run stopped before its first checkpoint may hold, besides stale temporary files: its own files,
+# its lock, and the log a sweep keeps beside it (tinyrl.sweep).
+RESTARTABLE = {*RUN_FILES, ".lock", "train.log"} - {"checkpoint.npz"}
 
 
 def _check_new_folder(out: Path) -> None:
@@ -351,20 +385,23 @@ def train(run_dir, steps: int | None = None, progress: bool = True, changes: dic
     """Train (or resume) the run in ``run_dir`` until ``steps`` env steps (default: its config's).
 
     ``steps`` is for this call only. ``changes`` ({"run": {...}, "agent": {...}}, what ``tinyrl train
-    --resume`` was given) are settings to change from here on: those in ``RESUMABLE`` are checked,
-    saved in config.json (with the step they took effect at, under "changes") and reported; any other
-    that differs from the run's own is a TinyRLError, before anything is written.
+    --resume`` was given) are settings to change from here on: those in ``RESUMABLE`` are checked, and
+    once the checkpoint has loaded and the logs have been checked (so only a resume that goes on records
+    them), saved in config.json (with the step they took effect at, under "changes") and reported; any
+    other that differs from the run's own is a TinyRLError, before anything is written.
 
     Returns a summary; ``summary["stopped"]`` is True when SIGINT/SIGTERM stopped it early (after a
     checkpoint was written)."""
     run_dir = Path(run_dir)
-    _read_config(run_dir)                                # "not a run folder" before anything else
+    _check_restart_loses_nothing(run_dir, _read_config(run_dir))   # before the lock: a refusal leaves no file
     with _RunLock(run_dir):
         config = _read_config(run_dir)
+        _check_restart_loses_nothing(run_dir, config)    # again, now that no other process can write here
         ckpt_path = run_dir / "checkpoint.npz"
         at_step = int(read_meta(ckpt_path, what="checkpoint").get("step", 0)) if ckpt_path.exists() else 0
+        save_changes = None
         if changes:
-            config = _apply_changes(run_dir, config, changes, at_step)
+            config, save_changes = _apply_changes(run_dir, config, changes, at_step)
         run, agent_settings = _parse_config(config, run_dir / "config.json")
         if steps is not None:
             try:
@@ -376,12 +413,54 @@ def train(run_dir, steps: int | None = None, progress: bool = True, changes: dic
                               f"to go on, ask for more (--steps)")
         for folder in (run_dir, run_dir / "snapshots"):
             remove_stale_temp(folder)                    # left by a process killed while writing
-        return _train(run_dir, run, agent_settings, progress)
+        return _train(run_dir, run, agent_settings, progress, save_changes)
 
 
-def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> dict:
-    """Check the settings asked for on resume against the run's own; save and report those that may
-    change (``RESUMABLE``); -> the updated config. Values equal to the run's own are no change."""
+def _check_restart_loses_nothing(run_dir: Path, config: dict) -> None:
+    """A run without checkpoint.npz starts again from step 0, over its logs and policy files. That loses
+    nothing only for a run stopped before its first checkpoint was due (step min(checkpoint_every,
+    steps)): the restart writes the same rows and files again. Logs that reach further belong to a
+    finished run (every results/ folder is one, exported without its checkpoint) or to one whose
+    checkpoint was removed: a TinyRLError, before anything is written. So is a folder holding files a run
+    does not write (eval.json, curve.png, notes): a curated record, not a run to start over."""
+    if (run_dir / "checkpoint.npz").exists():
+        return
+    run, _ = _parse_config(config, run_dir / "config.json")
+    due = min(run.checkpoint_every, run.steps)
+    # The progress row of step `due` is written just before its checkpoint, so that row already means the
+    # checkpoint was written; an episode ending at step `due` is logged before that step's evaluation (a
+    # second Ctrl-C can stop the run inside it), so such a row may be there without a checkpoint.
+    for name, last_redone in (("progress.csv", due - 1), ("episodes.csv", due)):
+        reached = _last_logged_step(run_dir / name)
+        if reached > last_redone:
+            raise TinyRLError(f"{run_dir} has no checkpoint.npz, but its {name} reaches step {reached} (the first "
+                              f"checkpoint was due at step {due}): it is a finished run, or its checkpoint was "
+                              "removed, and --resume would train it again from step 0 over its logs and policies. "
+                              "Start a new run instead (or move its progress.csv and episodes.csv away to train "
+                              "this folder again from the start)")
+    others = sorted(p.name for p in run_dir.iterdir() if p.name not in RESTARTABLE and not p.name.endswith(TMP_SUFFIX))
+    if others:
+        raise TinyRLError(f"{run_dir} has no checkpoint.npz and holds files a run does not write "
+                          f"({', '.join(others)}): it is not a run stopped before its first checkpoint, and "
+                          "--resume would start it from step 0 beside them. Start a new run instead "
+                          "(tinyrl train ALGO --env ENV --out NEW)")
+
+
+def _last_logged_step(path: Path) -> int:
+    """The largest step in the first column of a CSV log (0 if none); rows that do not parse are skipped,
+    and so is a last row a kill cut short (no line end), which a resume drops."""
+    if not path.is_file():
+        return 0
+    lines = path.read_bytes().splitlines(keepends=True)
+    steps = [line.split(b",", 1)[0].strip() for line in lines if line.endswith(b"\n")]
+    return max((int(step) for step in steps if step.isdigit()), default=0)
+
+
+def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> tuple[dict, Callable | None]:
+    """Check the settings asked for on resume against the run's own (``RESUMABLE`` may change): -> the
+    updated config, and a function that saves it in config.json and reports the change (None when
+    nothing changes). Nothing is written here: the caller saves once the resume is sure to go on. Values
+    equal to the run's own are no change."""
     algo = config["run"].get("algo")
     if algo not in AGENTS:
         raise TinyRLError(f"{run_dir / 'config.json'}: unknown algorithm {algo!r}")
@@ -412,22 +491,28 @@ def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> 
             done.setdefault(part, {})[key] = [old, value]
             said.append(f"{key} {value!r} (was {old!r})")
     if not done:
-        return config
+        return config, None
     config = {**config, **updated, "changes": [*config.get("changes", []), {"step": at_step, **done}]}
-    atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
-    _note(f"resuming {run_dir} at step {at_step} with " + ", ".join(said) + " (saved in config.json)")
-    return config
+
+    def save():
+        atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
+        _note(f"resuming {run_dir} at step {at_step} with " + ", ".join(said) + " (saved in config.json)")
+    return config, save
 
 
-def _train(run_dir: Path, run: RunConfig, agent_settings: dict, progress: bool) -> dict:
+def _train(run_dir: Path, run: RunConfig, agent_settings: dict, progress: bool,
+           save_changes: Callable | None = None) -> dict:
     env, agent = build(run, agent_settings)
     try:
-        return _loop(run_dir, run, env, agent, progress)
+        return _loop(run_dir, run, env, agent, progress, save_changes)
     finally:
         env.close()
 
 
-def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool) -> dict:
+def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool, save_changes: Callable | None = None) -> dict:
+    """The training loop, from the checkpoint if there is one. Everything is read and checked (the
+    checkpoint, the episode replay, the logs) before the first write: ``save_changes`` (the settings a
+    resume changes), then the logs cut back to the checkpoint."""
     ckpt_path = run_dir / "checkpoint.npz"
     # An episode must not depend on the episodes before it (or a resumed run could not repeat it): where
     # an env's reset keeps simulator state, each episode gets a new env (see EnvRunner). Each evaluation
@@ -464,17 +549,25 @@ def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool) -> dict:
             init_from_run(agent, env, run.init_from)
         runner = EnvRunner(env, seed=run.seed, reward_min=run.reward_min, make_env=fresh)
     step = int(state["step"])
-    dropped = _truncate_csv(run_dir / "progress.csv", step) + _truncate_csv(run_dir / "episodes.csv", step)
+    goal_env = is_goal_env(env)
+    layout = obs_layout(env)
+    logs = {run_dir / "progress.csv": progress_columns(agent, goal_env),
+            run_dir / "episodes.csv": ["step", "return", "length"] + (["success"] if goal_env else [])}
+    kept = {path: _kept_rows(path, step, columns) for path, columns in logs.items()}    # both checked first
+    if save_changes is not None:
+        save_changes()
+    dropped = 0
+    for path, (data, count) in kept.items():
+        if data is not None:
+            atomic_write_bytes(path, data)
+        dropped += count
     if dropped:
         where = f"the checkpoint at step {step}" if step else "step 0 (there was no checkpoint yet)"
         _note(f"resuming from {where}: dropped {dropped} CSV rows logged after it")
     if step >= run.steps:
         _note(f"the run in {run_dir} is already at step {step} of {run.steps}; nothing to do (extend it "
               f"with --resume {run_dir} --steps N)")
-    goal_env = is_goal_env(env)
-    layout = obs_layout(env)
-    progress_log = _CsvLog(run_dir / "progress.csv", progress_columns(agent, goal_env))
-    episode_log = _CsvLog(run_dir / "episodes.csv", ["step", "return", "length"] + (["success"] if goal_env else []))
+    progress_log, episode_log = (_CsvLog(path, columns) for path, columns in logs.items())
     recent = list(state["recent"])                      # returns of the last 10 training episodes
     recent_success = list(state.get("recent_success", []))   # and, for goal tasks, their successes
     best = state["best_eval"] if state["best_eval"] is not None else -math.inf
@@ -483,7 +576,6 @@ def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool) -> dict:
     sums = {k: [float(v[0]), int(v[1])] for k, v in state.get("sums", {}).items()}
     last_row_step, last_row_time = step, t0
     bar = _progress_bar(run, step, progress)
-    policy_meta = {"run": str(run_dir)}
 
     def check_policy():
         """The actor (and input normaliser) a policy file would hold: finite, and finite on stored data."""
@@ -508,7 +600,7 @@ def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool) -> dict:
         check_policy()
         save = dict(agent=agent, env_id=run.env, action_low=env.action_space.low,
                     action_high=env.action_space.high, layout=layout)
-        meta = {**policy_meta, "step": step, "eval_mean": eval_mean}
+        meta = {"step": step, "eval_mean": eval_mean}   # not the run's path: the same run, the same files
         save_policy(run_dir / "policy.npz", **save, extra=meta)
         if eval_mean is not None and run.keep_snapshots:
             (run_dir / "snapshots").mkdir(exist_ok=True)
@@ -565,7 +657,12 @@ def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool) -> dict:
                 if step % run.checkpoint_every == 0 or step == run.steps:
                     save_checkpoint()
                 bar.update(1)
-            stopped = flag.stop
+            # A stop asked during the last step's work (its final evaluation, say) came after nothing was left
+            # to do: the run ended as an uninterrupted one, and saving a policy without its evaluation over
+            # the final one would make it another file.
+            stopped = flag.stop and step < run.steps
+            if flag.stop and not stopped:
+                _note(f"the stop came during the last step's work; the run is complete (step {step})")
             if stopped:
                 save_checkpoint()
                 save_policies()
@@ -685,35 +782,55 @@ class _CsvLog:
         self.file.close()
 
 
-def _truncate_csv(path: Path, step: int) -> int:
+def _truncate_csv(path: Path, step: int, columns: list[str] | None = None) -> int:
     """On resume, drop the rows logged after the checkpoint at ``step`` (the run goes on from there),
     and a last row a kill cut short (no line end): -> how many rows were dropped. The kept lines keep
-    their bytes, and the file is rewritten atomically, so a kill here loses nothing either."""
+    their bytes, and the file is rewritten atomically, so a kill here loses nothing either. What is
+    checked, and refused, first: see ``_kept_rows``."""
+    data, dropped = _kept_rows(path, step, columns)
+    if data is not None:
+        atomic_write_bytes(path, data)
+    return dropped
+
+
+def _kept_rows(path: Path, step: int, columns: list[str] | None = None) -> tuple[bytes | None, int]:
+    """What ``_truncate_csv`` keeps of a CSV log: -> (the kept lines, or None if every line is kept; how
+    many rows go). Nothing logged before the checkpoint ever goes: a header that is not ``columns`` (if
+    given), or a row that cannot be read (its step not a number, or a row of another width) before the
+    first row logged after the checkpoint, is a TinyRLError naming the file and the line."""
     if not path.exists():
-        return 0
-    data = path.read_bytes()
-    lines = data.splitlines(keepends=True)
+        return None, 0
+    lines = path.read_bytes().splitlines(keepends=True)
     if not lines:
-        return 0
+        return None, 0
     partial = not lines[-1].endswith(b"\n")
     if partial:
         lines.pop()
     kept, dropped = lines[:1], int(partial and len(lines) > 0)
     if lines:
-        width = len(next(csv.reader([lines[0].decode(errors="replace")]), []))
-        for line in lines[1:]:
+        header = next(csv.reader([lines[0].decode(errors="replace")]), [])
+        if columns is not None and header != columns:
+            raise TinyRLError(f"{path}: its header is not the one this run writes (it reads {','.join(header)!r}, "
+                              f"expected {','.join(columns)!r}); nothing was changed. Put the expected header "
+                              "back (or move the file away to start a new log) and resume again")
+        after = step == 0                            # every row is logged at a step ≥ 1
+        for line_number, line in enumerate(lines[1:], start=2):
             row = next(csv.reader(io.StringIO(line.decode(errors="replace"))), [])
             try:
-                ok = len(row) == width and int(row[0]) <= step
+                row_step = int(row[0]) if len(row) == len(header) else None
             except ValueError:
-                ok = False
-            if ok:
-                kept.append(line)
-            else:
+                row_step = None
+            if row_step is None and not after:
+                text = line.decode(errors="replace").strip()
+                raise TinyRLError(f"{path} line {line_number} cannot be read ({text!r}), and it was logged "
+                                  f"before the checkpoint at step {step}, so it is not dropped; nothing was "
+                                  "changed. Mend or delete that line and resume again")
+            if row_step is None or row_step > step:
+                after = True
                 dropped += 1
-    if partial or dropped:
-        atomic_write_bytes(path, b"".join(kept))
-    return dropped
+            else:
+                kept.append(line)
+    return (b"".join(kept) if partial or dropped else None), dropped
 
 
 def eval_policy_path(path, env_id: str | None, episodes: int, seed: int, stop=None, probe_episodes: int = 0):
