@@ -23,7 +23,8 @@ from pathlib import Path
 
 from .errors import TinyRLError
 
-BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+# OpenBLAS, OpenMP, MKL, and Apple's Accelerate (NumPy's BLAS on macOS arm64)
+BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
 PROBE_EPISODES = 5      # `eval --out` keeps probes (tinyrl.evaluate.probe) from the first 5 episodes
 
 

@@ -57,7 +57,8 @@ from typing import NamedTuple
 
 from .errors import TinyRLError
 
-ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "VECLIB_MAXIMUM_THREADS": "1"}
 """Set in each training process's environment, so that N workers use N cores."""
 SET_BY_SWEEP = ("algo", "env", "seed")
 """Run settings a sweep sets itself (seeds through --seeds)."""
