@@ -32,7 +32,8 @@ def atomic_write(path, write: Callable[[BinaryIO], None]) -> None:
     """Call ``write(f)`` on ``path.tmp``, fsync it, rename it over ``path``, fsync the folder.
 
     If ``write`` fails (a full disk, a bad array), the temporary file is removed and ``path`` is left as
-    it was."""
+    it was. An OSError is raised again naming ``path`` (``err.filename``), not the temporary file, so
+    the message says which file could not be written: ``OSError(ENOSPC, ..., path)``."""
     path = Path(path)
     tmp = path.with_name(path.name + TMP_SUFFIX)
     try:
@@ -41,6 +42,9 @@ def atomic_write(path, write: Callable[[BinaryIO], None]) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as e:                  # a write error carries no file name; a failed open names the temporary
+        tmp.unlink(missing_ok=True)
+        raise OSError(e.errno, e.strerror or str(e), str(path)) from e      # same subclass, from errno
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import math
 import os
@@ -43,6 +44,18 @@ def set_blas_threads(threads: int | None) -> None:
 def _json_line(record: dict) -> str:
     """Strict JSON: a non-finite number (no best evaluation yet) is null, never NaN or -Infinity."""
     return json.dumps({k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in record.items()})
+
+
+def _os_error(err: OSError) -> str:
+    """A failed read or write in one line: the file, the cause in words, and on a full disk what to do."""
+    cause = err.strerror or str(err)
+    cause = cause[:1].lower() + cause[1:]                     # "no space left on device"
+    where = f" {err.filename}" if err.filename else ""
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"cannot write{where}: {cause}; free some space (or write to another disk) and run it again"
+    if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return f"cannot write{where}: {cause}; choose a file in a folder you can write to"
+    return f"cannot access{where}: {cause}"
 
 
 def _check_out(out) -> None:
@@ -387,8 +400,7 @@ def main(argv=None) -> int:
         print(f"tinyrl: error: {err}", file=sys.stderr)
         return err.exit_code
     except OSError as err:                   # a failed read or write: a full disk, a folder not writable
-        where = f" {err.filename}" if err.filename else ""
-        print(f"tinyrl: error: cannot access{where}: {err.strerror or err}", file=sys.stderr)
+        print(f"tinyrl: error: {_os_error(err)}", file=sys.stderr)
         return 2
     except MemoryError:
         print("tinyrl: error: out of memory (a smaller buffer_size or network would fit)", file=sys.stderr)

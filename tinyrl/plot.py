@@ -103,7 +103,8 @@ def draw_runs(runs: Sequence[str | os.PathLike], metric: str = "eval_mean", titl
 
 def plot_runs(runs: Sequence[str | os.PathLike], out: str | os.PathLike, metric: str = "eval_mean",
               title: str | None = None, compare: bool = False) -> Path:
-    """Draw the runs (``draw_runs``) and save the figure as a PNG at ``out``; -> that path.
+    """Draw the runs (``draw_runs``) and save the figure as a PNG at ``out`` (``save_figure``: atomically,
+    so a failed write leaves the old file); -> that path.
 
     A sweep folder, given alone, is drawn by ``plot_sweep`` instead (and its summary written)."""
     import matplotlib.pyplot as plt
@@ -117,11 +118,26 @@ def plot_runs(runs: Sequence[str | os.PathLike], out: str | os.PathLike, metric:
         raise TinyRLError(f"cannot write {out}: the folder {out.parent} does not exist")
     fig = draw_runs(runs, metric, title, compare)
     try:
-        fig.savefig(out)
-    except ValueError as e:                 # an extension matplotlib cannot write, e.g. curve.xyz
-        raise TinyRLError(f"cannot write {out}: {e}") from None
+        return save_figure(fig, out)
     finally:
         plt.close(fig)
+
+
+def save_figure(fig: Figure, out: str | os.PathLike) -> Path:
+    """Save ``fig`` at ``out`` in the format its suffix names (none: ``out``.png); -> the path written.
+
+    The file is replaced atomically (``tinyrl.checkpoint.atomic_write``): a failed write (a full disk)
+    leaves the old file whole and no temporary file, and its OSError names ``out``. An extension
+    matplotlib cannot write (curve.xyz) is a TinyRLError."""
+    from .checkpoint import atomic_write
+
+    out = Path(out)
+    if not out.suffix:                      # as matplotlib does for a name without one
+        out = out.with_suffix(".png")
+    try:
+        atomic_write(out, lambda f: fig.savefig(f, format=out.suffix[1:].lower()))
+    except ValueError as e:                 # an extension matplotlib cannot write, e.g. curve.xyz
+        raise TinyRLError(f"cannot write {out}: {e}") from None
     return out
 
 
@@ -226,8 +242,9 @@ def plot_sweep(sweep_dir: str | os.PathLike, out: str | os.PathLike | None = Non
     from .sweep import write_summary
 
     fig = draw_sweep(sweep_dir, metric, baseline, threshold, title)
-    out = Path(out) if out else Path(sweep_dir) / "curve.png"
-    fig.savefig(out)
-    plt.close(fig)
+    try:
+        out = save_figure(fig, out or Path(sweep_dir) / "curve.png")
+    finally:
+        plt.close(fig)
     summary, text = write_summary(sweep_dir, threshold=threshold, baseline=baseline, metric=metric)
     return out, summary, text
