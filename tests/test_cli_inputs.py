@@ -4,7 +4,9 @@ cause, record holds only the frames it keeps (scaled, uint8), and every out-of-r
 (exit code 2) naming the value and its range, checked before anything large is allocated."""
 
 import errno
+import tracemalloc
 
+import numpy as np
 import pytest
 
 from tinyrl.checkpoint import load_npz, save_npz
@@ -71,6 +73,18 @@ def test_plot_on_a_full_disk_keeps_the_old_png_and_names_it(world, tmp_path, cap
     assert out.read_bytes() == OLD and sorted(p.name for p in tmp_path.iterdir()) == ["curve.png"]
 
 
+@pytest.mark.parametrize("name", ["walk.gif", "walk.png"])
+def test_record_on_a_full_disk_keeps_the_old_file_and_names_it(world, tmp_path, capsys, monkeypatch, name):
+    from PIL import Image
+
+    out = tmp_path / name
+    out.write_bytes(OLD)
+    monkeypatch.setattr(Image.Image, "save", lambda self, fp, *a, **k: _fail_after_some_bytes(fp))
+    line = _one_line_error(capsys, ["record", world / "run", "--out", out, "--max-steps", "3", "--scale", "0.1"])
+    assert str(out) in line and "no space left on device" in line.lower(), line
+    assert out.read_bytes() == OLD and sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
 def test_eval_json_on_a_full_disk_names_the_file(world, tmp_path, capsys, monkeypatch):
     import tinyrl.checkpoint
 
@@ -97,3 +111,60 @@ def test_a_run_file_on_a_full_disk_is_named(tmp_path, capsys, monkeypatch):
     line = _one_line_error(capsys, ["train", "--resume", run, "--no-progress"])
     assert f"{run}/" in line and "no space left on device" in line.lower(), line
     assert not list(run.glob("*.tmp"))
+
+
+# ---- 2. record holds only the frames it keeps, already scaled, as uint8 ----------------------------------
+def test_record_keeps_only_every_kth_frame_scaled_as_uint8(world, tmp_path, monkeypatch):
+    import tinyrl.record
+
+    written = []
+    monkeypatch.setattr(tinyrl.record, "_write", lambda frames, *a: written.append(list(frames)))
+    tinyrl.record.record(world / "run", tmp_path / "p.gif", episodes=2, max_steps=20, every=4, scale=0.1)
+    frames = written[0]
+    assert len(frames) == 11                               # 2 × 21 frames in a row, every 4th: 0, 4, …, 40
+    assert all(f.dtype == np.uint8 and f.shape == (50, 50, 3) for f in frames), [(f.dtype, f.shape) for f in frames]
+
+
+def test_record_peak_memory_is_a_few_raw_frames_not_all_of_them(world, tmp_path):
+    """Pendulum renders 500 × 500 × 3 = 750 kB frames; 61 of them were all held until the end (46 MB)."""
+    from tinyrl.record import record
+
+    record(world / "run", tmp_path / "warm.gif", max_steps=2, scale=0.1)       # imports, pygame, fonts
+    tracemalloc.start()
+    try:
+        record(world / "run", tmp_path / "p.gif", max_steps=60, every=10, scale=0.1)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    raw = 500 * 500 * 3
+    assert peak < 8 * raw, f"peak {peak / 1e6:.1f} MB traced, {peak / raw:.1f} raw frames"
+
+
+def test_record_stops_with_a_message_when_its_frames_outgrow_the_budget(world, tmp_path, capsys, monkeypatch):
+    import tinyrl.record
+
+    monkeypatch.setattr(tinyrl.record, "MAX_FRAME_BYTES", 10 * 50 * 50 * 3)       # ten frames at --scale 0.1
+    line = _one_line_error(capsys, ["record", world / "run", "--out", tmp_path / "p.gif", "--scale", "0.1"])
+    assert "--every" in line and "--scale" in line and "--max-steps" in line, line
+    assert not list(tmp_path.iterdir())
+
+
+# ---- 3, 4. out-of-range values: one line naming the value and the range, before allocating anything ------
+@pytest.mark.parametrize("args, says", [
+    (["--fps", "1e-9"], ["--fps 1e-09", "[0.01, 1000]"]),
+    (["--fps", "nan"], ["--fps nan", "[0.01, 1000]"]),
+    (["--scale", "inf"], ["--scale inf", "(0, 4]"]),
+    (["--scale", "1000"], ["--scale 1000", "(0, 4]"]),
+    (["--every", str(10**20)], [f"--every {10**20}", "[1, 1000]"]),
+    (["--every", "0"], ["--every 0", "[1, 1000]"]),
+    (["--episodes", str(10**23)], [f"--episodes {10**23}", "[1, 1000000]"]),
+], ids=lambda v: " ".join(v) if isinstance(v, list) and v[0].startswith("--") else None)
+def test_record_out_of_range_is_one_line_before_rendering(world, tmp_path, capsys, monkeypatch, args, says):
+    from PIL import Image
+
+    def never(*a, **k):                          # what --scale 1000 did: resize to 500,000² pixels
+        raise MemoryError
+    monkeypatch.setattr(Image.Image, "resize", never)
+    line = _one_line_error(capsys, ["record", world / "run", "--out", tmp_path / "p.gif", "--max-steps", "2", *args])
+    assert all(s in line for s in says) and "buffer_size" not in line, line
+    assert not list(tmp_path.iterdir())

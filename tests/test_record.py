@@ -93,8 +93,8 @@ def test_cli_writes_and_prints_the_path(tmp_path, capsys):
     (["record", str(PENDULUM), "--out", "x.mp4"], "writes .gif"),
     (["record", "no/such/run", "--out", "x.gif"], "no policy file"),
     (["record", str(PENDULUM), "--out", "x.gif", "--env", "BipedalWalker-v3"], "trained on Pendulum-v1"),
-    (["record", str(PENDULUM), "--out", "x.gif", "--episodes", "0"], "episodes ≥ 1"),
-    (["record", str(PENDULUM), "--out", "x.gif", "--fps", "-1"], "fps must be positive"),
+    (["record", str(PENDULUM), "--out", "x.gif", "--episodes", "0"], "--episodes 0: it must be an integer in [1, "),
+    (["record", str(PENDULUM), "--out", "x.gif", "--fps", "-1"], "--fps -1.0: it must be a number in [0.01, 1000]"),
 ])
 def test_cli_bad_input_is_one_line_and_exit_code_2(args, says, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -9,6 +9,10 @@ import numpy as np
 
 from .errors import DivergedError, TinyRLError
 
+MAX_EPISODES = 1_000_000
+"""The most episodes one evaluation runs: its two (episodes,) float64 arrays then take 16 MB (``--episodes
+10**12`` asked for 16 TB), and a million episodes are far more than any comparison needs."""
+
 
 class Evaluation(NamedTuple):
     """returns (episodes,); successes (episodes,) of 0/1 — ``info["is_success"]`` at each episode's last
@@ -19,7 +23,8 @@ class Evaluation(NamedTuple):
 
 
 def evaluate(policy, env, episodes: int, seed: int, stop=None) -> Evaluation:
-    """Run ``episodes`` episodes with env.reset(seed=seed + i) and record their returns (and successes).
+    """Run ``episodes`` episodes (1 to MAX_EPISODES) with env.reset(seed=seed + i) and record their
+    returns (and successes).
 
     ``policy`` maps one observation (a goal environment's dict as it comes) to an action in the
     environment's units. A policy that outputs NaN/inf, or an episode whose return is not finite, is a
@@ -28,8 +33,9 @@ def evaluate(policy, env, episodes: int, seed: int, stop=None) -> Evaluation:
     ``stop``, if given, is called with the returns so far (k,) after each episode; when it says True the
     evaluation ends there and holds those k episodes (``tinyrl sweep-eval --max-return`` uses it).
     """
-    if episodes < 1 or seed < 0:
-        raise TinyRLError(f"evaluation needs episodes ≥ 1 and a seed ≥ 0, got {episodes} episodes, seed {seed}")
+    if not 1 <= episodes <= MAX_EPISODES or seed < 0:           # checked before the arrays are allocated
+        raise TinyRLError(f"evaluation needs episodes in [1, {MAX_EPISODES}] and a seed ≥ 0, got {episodes} "
+                          f"episodes, seed {seed}")
     returns, successes = np.zeros(episodes), np.zeros(episodes)
     has_success = False
     for i in range(episodes):
