@@ -168,3 +168,62 @@ def test_record_out_of_range_is_one_line_before_rendering(world, tmp_path, capsy
     line = _one_line_error(capsys, ["record", world / "run", "--out", tmp_path / "p.gif", "--max-steps", "2", *args])
     assert all(s in line for s in says) and "buffer_size" not in line, line
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("episodes", [10**12, 10**23])
+def test_eval_too_many_episodes_is_one_line_naming_the_range(world, capsys, episodes):
+    line = _one_line_error(capsys, ["eval", world / "run", "--episodes", episodes])
+    assert f"--episodes {episodes}" in line and "[1, 1000000]" in line and "buffer_size" not in line, line
+
+
+def test_out_of_memory_advice_fits_the_command(world, tmp_path, capsys, monkeypatch):
+    import tinyrl.evaluate
+
+    def no_memory(*a, **k):
+        raise MemoryError
+    monkeypatch.setattr(tinyrl.evaluate, "evaluate", no_memory)
+    monkeypatch.setattr("tinyrl.train.evaluate", no_memory)
+    line = _one_line_error(capsys, ["eval", world / "run", "--episodes", "5"])
+    assert "out of memory" in line and "--episodes" in line and "buffer_size" not in line, line
+
+
+@pytest.mark.parametrize("command", [["eval", "--episodes", "1"], ["record", "--out", "{tmp}/p.gif"]])
+def test_a_policy_whose_env_is_a_number_is_one_line(world, tmp_path, capsys, command):
+    argv = [command[0], world / "env5.npz", *[a.format(tmp=tmp_path) for a in command[1:]]]
+    line = _one_line_error(capsys, argv)
+    assert "env5.npz" in line and "env 5" in line and "gymnasium id" in line, line
+
+
+def test_loading_a_policy_whose_env_is_a_number_is_a_tinyrl_error(world):
+    from tinyrl import load_policy
+    from tinyrl.errors import TinyRLError
+
+    with pytest.raises(TinyRLError, match="env 5"):
+        load_policy(world / "env5.npz")
+
+
+@pytest.mark.parametrize("folder, says", [("bad_std", ["eval_std", "'abc'", "line 3"]),
+                                          ("huge_step", ["step", "1" + "0" * 30, "line 3"])])
+def test_plot_names_an_unparsable_cell(world, tmp_path, capsys, folder, says):
+    line = _one_line_error(capsys, ["plot", world / folder, "--out", tmp_path / "c.png"])
+    assert all(s in line for s in says), line
+    assert not list(tmp_path.iterdir())
+
+
+def test_plot_band_skips_a_non_finite_std_without_misaligning(tmp_path, capsys):
+    (tmp_path / "progress.csv").write_text("step,eval_mean,eval_std\n100,-5,1\n200,-4,inf\n300,-3,1\n")
+    assert main(["plot", str(tmp_path), "--out", str(tmp_path / "c.png")]) == 0
+
+
+def test_help_says_the_ranges_the_code_checks(capsys):
+    from tinyrl.evaluate import MAX_EPISODES
+    from tinyrl.record import FPS_RANGE, MAX_EVERY, MAX_SCALE
+
+    episodes = f"[1, {MAX_EPISODES}]"
+    for command, ranges in ((["record"], [f"[{FPS_RANGE[0]:g}, {FPS_RANGE[1]:g}]", f"(0, {MAX_SCALE:g}]",
+                                          f"[1, {MAX_EVERY}]", episodes]),
+                            (["eval"], [episodes]), (["baseline"], [episodes]), (["sweep-eval"], [episodes])):
+        with pytest.raises(SystemExit):
+            main([*command, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert all(r in text for r in ranges), text

@@ -26,6 +26,17 @@ from .errors import TinyRLError
 
 BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
+OUT_OF_MEMORY = {               # per command, what to make smaller when it runs out of memory
+    "train": "a smaller buffer_size or network would fit",
+    "sweep": "a smaller buffer_size or network, or fewer --workers, would fit",
+    "eval": "fewer --episodes would fit",
+    "baseline": "fewer --episodes would fit",
+    "sweep-eval": "fewer --episodes would fit",
+    "analyze": "fewer --episodes would fit",
+    "record": "a larger --every, a smaller --scale, --max-steps or fewer --episodes would fit",
+    "plot": "fewer runs would fit",
+}
+
 
 def set_blas_threads(threads: int | None) -> None:
     """One BLAS thread per process unless ``--threads N`` asks for more. NumPy's BLAS reads these
@@ -44,6 +55,14 @@ def set_blas_threads(threads: int | None) -> None:
 def _json_line(record: dict) -> str:
     """Strict JSON: a non-finite number (no best evaluation yet) is null, never NaN or -Infinity."""
     return json.dumps({k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in record.items()})
+
+
+def _check_episodes(episodes) -> None:
+    """--episodes in [1, tinyrl.evaluate.MAX_EPISODES], checked before a policy is loaded or an array made."""
+    from .evaluate import MAX_EPISODES
+
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise TinyRLError(f"--episodes {episodes}: it must be an integer in [1, {MAX_EPISODES}]")
 
 
 def _os_error(err: OSError) -> str:
@@ -152,6 +171,7 @@ def cmd_eval(args) -> int:
     from .evaluate import summarize
     from .train import eval_policy_path
 
+    _check_episodes(args.episodes)
     _check_out(args.out)                             # before the episodes run, not after
     result, env_id = eval_policy_path(args.policy, args.env, args.episodes, args.seed)
     s = {"policy": str(args.policy), "env": env_id, "seed": args.seed, **summarize(result)}
@@ -225,6 +245,7 @@ def cmd_sweep(args) -> int:
 def cmd_sweep_eval(args) -> int:
     from .sweep import evaluate_snapshots, write_summary
 
+    _check_episodes(args.episodes)
     evaluate_snapshots(args.sweep, args.threshold, episodes=args.episodes, seed=args.seed,
                        progress=not args.no_progress, max_return=args.max_return)
     _, table = write_summary(args.sweep, threshold=args.threshold)
@@ -236,6 +257,7 @@ def cmd_sweep_eval(args) -> int:
 def cmd_baseline(args) -> int:
     from .sweep import policy_baseline
 
+    _check_episodes(args.episodes)
     _check_out(args.out)
     record = policy_baseline(args.env, args.episodes, args.seed, args.policy)
     if args.out:
@@ -306,7 +328,7 @@ def main(argv=None) -> int:
     e = sub.add_parser("eval", help="evaluate a policy greedily")
     e.add_argument("policy", help="a run folder, a results folder or a policy .npz")
     e.add_argument("--env", help="environment id (default: the one it was trained on)")
-    e.add_argument("--episodes", type=int, default=100)
+    e.add_argument("--episodes", type=int, default=100, help="an integer in [1, 1000000] (default 100)")
     e.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
     e.add_argument("--json", action="store_true", help="print one JSON line")
     e.add_argument("--out", help="also write the summary and every return to this JSON file")
@@ -348,7 +370,8 @@ def main(argv=None) -> int:
     se.add_argument("sweep", metavar="SWEEP_DIR")
     se.add_argument("--threshold", type=float, required=True, help="the mean return a snapshot must reach "
                     "(negative: --threshold -200, or --threshold=-2e2)")
-    se.add_argument("--episodes", type=int, default=100, help="fresh episodes per snapshot (default 100)")
+    se.add_argument("--episodes", type=int, default=100, help="fresh episodes per snapshot, in [1, 1000000] "
+                    "(default 100)")
     se.add_argument("--seed", type=int, default=100, help="episode i is reset with seed + i (default 100)")
     se.add_argument("--max-return", type=float, metavar="M", help="an upper bound on one episode's return "
                     "(Pendulum-v1: 0; BipedalWalker-v3: 400): a snapshot's evaluation stops once even M on every "
@@ -362,7 +385,7 @@ def main(argv=None) -> int:
     b.add_argument("--env", required=True)
     b.add_argument("--policy", choices=("random", "zero"), default="random", help="random (default): "
                    "uniform actions; zero: always the zero action (Fetch: the arm stays still)")
-    b.add_argument("--episodes", type=int, default=100)
+    b.add_argument("--episodes", type=int, default=100, help="an integer in [1, 1000000] (default 100)")
     b.add_argument("--seed", type=int, default=0, help="seeds the action sampler; episode i is reset with seed + i")
     b.add_argument("--json", action="store_true", help="print one JSON line")
     b.add_argument("--out", metavar="F.json", help="also write the summary and every return to this file "
@@ -403,7 +426,8 @@ def main(argv=None) -> int:
         print(f"tinyrl: error: {_os_error(err)}", file=sys.stderr)
         return 2
     except MemoryError:
-        print("tinyrl: error: out of memory (a smaller buffer_size or network would fit)", file=sys.stderr)
+        advice = OUT_OF_MEMORY.get(args.command, "close other programs and run it again")
+        print(f"tinyrl: error: out of memory in tinyrl {args.command} ({advice})", file=sys.stderr)
         return 2
     except KeyboardInterrupt as err:
         print(f"tinyrl: interrupted{': ' + str(err) if str(err) else ''}", file=sys.stderr)

@@ -26,12 +26,12 @@ def make_env(env_id: str, **kwargs):
     """gym.make with gymnasium-robotics registered and a clear error for unknown ids and bad spaces."""
     import gymnasium as gym
 
+    if not isinstance(env_id, str) or not env_id:           # before .startswith: a number has none
+        raise TinyRLError(f"the environment id must be a gymnasium id such as Pendulum-v1, got {env_id!r}")
     if env_id.startswith("Fetch") or env_id.startswith("Hand"):
         with contextlib.redirect_stderr(io.StringIO()):   # its import prints a notice about Adroit hands
             import gymnasium_robotics
         gym.register_envs(gymnasium_robotics)
-    if not isinstance(env_id, str) or not env_id:
-        raise TinyRLError(f"the environment id must be a gymnasium id such as Pendulum-v1, got {env_id!r}")
     try:
         env = gym.make(env_id, **kwargs)
     except gym.error.Error as e:

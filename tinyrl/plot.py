@@ -20,8 +20,10 @@ if TYPE_CHECKING:
 
 
 def read_curve(run_dir: str | os.PathLike, metric: str = "eval_mean") -> tuple[np.ndarray, np.ndarray]:
-    """(steps, values) of one progress.csv column, skipping rows where it is empty, and rows that are not
-    whole numbers (the last row of a run killed while writing it: a partial line)."""
+    """(steps, values) of one progress.csv column, skipping rows where it is empty or not finite, rows
+    with fewer or more fields than the header, and a last line without a line end (a run killed while
+    writing it). A cell that is not a number (or a step that is not a whole number in [0, 2^63)) in a
+    whole line is damage, not a kill: a TinyRLError naming its line, column and text."""
     path = Path(run_dir) / "progress.csv"
     if not path.is_file():
         raise TinyRLError(f"{run_dir} has no progress.csv: is it a run folder?")
@@ -33,7 +35,7 @@ def read_curve(run_dir: str | os.PathLike, metric: str = "eval_mean") -> tuple[n
         reader = csv.DictReader(lines)
         if metric not in (reader.fieldnames or []) or "step" not in reader.fieldnames:
             raise TinyRLError(f"progress.csv has no column '{metric}'; columns: {reader.fieldnames}")
-        pts = [p for p in (_point(r, metric) for r in reader) if p is not None]
+        pts = [p for p in (_point(r, metric, f"{path} line {reader.line_num}") for r in reader) if p is not None]
     except (UnicodeDecodeError, csv.Error) as e:
         raise TinyRLError(f"{path} is not a CSV file tinyrl can read ({e})") from None
     if not pts:
@@ -42,14 +44,25 @@ def read_curve(run_dir: str | os.PathLike, metric: str = "eval_mean") -> tuple[n
     return np.array(steps), np.array(values)
 
 
-def _point(row: dict, metric: str) -> tuple[int, float] | None:
-    """(step, value) of a progress.csv row, or None when the row is short, or either is not a finite number."""
+def _point(row: dict, metric: str, where: str) -> tuple[int, float] | None:
+    """(step, value) of a progress.csv row, or None when the row is short or long, or its value is empty
+    or not finite. A value or step that is not a number is a TinyRLError naming ``where`` (path, line)."""
     if None in row.values() or None in row:            # fewer or more fields than the header
         return None
-    try:
-        step, value = int(row["step"]), float(row[metric])
-    except (TypeError, ValueError):         # a cut-short row gives None (missing) or half a number
+    if not row[metric].strip():                        # not logged at this step (eval_mean between evaluations)
         return None
+    try:
+        value = float(row[metric])
+    except ValueError:
+        raise TinyRLError(f"{where}: {metric} = {row[metric]!r} is not a number; fix or delete that line "
+                          "(tinyrl writes numbers or empty cells)") from None
+    try:
+        step = int(row["step"])
+    except ValueError:
+        step = -1
+    if not 0 <= step < 2**63:                         # an int64 step axis, as the trainer counts
+        raise TinyRLError(f"{where}: step = {row['step']!r} is not a whole number in [0, 2^63); fix or delete "
+                          "that line") from None
     return (step, value) if np.isfinite(value) else None
 
 
@@ -82,9 +95,12 @@ def draw_runs(runs: Sequence[str | os.PathLike], metric: str = "eval_mean", titl
     elif len(curves) == 1:
         ax.plot(*curves[0], lw=1.8, label=Path(runs[0]).name)
         if metric == "eval_mean" and _has_column(runs[0], "eval_std"):   # shade ± std over eval episodes
-            steps, std = read_curve(runs[0], "eval_std")
-            mean = curves[0][1]
-            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, label="± std over evaluation episodes")
+            std_at = dict(zip(*(a.tolist() for a in read_curve(runs[0], "eval_std"))))
+            steps, mean = curves[0]
+            has_std = np.array([s in std_at for s in steps.tolist()], bool)   # (steps,): a row may lack a std
+            std = np.array([std_at[s] for s in steps[has_std].tolist()])
+            ax.fill_between(steps[has_std], mean[has_std] - std, mean[has_std] + std, alpha=0.2,
+                            label="± std over evaluation episodes")
     else:
         for s, v in curves:
             ax.plot(s, v, lw=0.6, alpha=0.35, color="tab:blue")

@@ -127,6 +127,10 @@ def load_policy(path: str | os.PathLike) -> Policy:
     if meta.get("format") not in READABLE:
         raise TinyRLError(f"{path} is not a tinyrl policy file (format {meta.get('format')!r}); "
                           "pass a run folder or its policy.npz")
+    env_id = meta.get("env")
+    if not isinstance(env_id, str) or not env_id:          # make_env, eval and record read it as an id
+        raise TinyRLError(f"the policy file {path} does not match its own description (env {env_id!r}: it "
+                          "must be a gymnasium id such as Pendulum-v1); re-export the policy from its run")
     head = meta.get("head", "tanh")
     if head not in HEADS:
         raise TinyRLError(f"{path}: unknown policy head '{head}'; this tinyrl knows {sorted(HEADS)}")
