@@ -113,6 +113,22 @@ def test_a_run_file_on_a_full_disk_is_named(tmp_path, capsys, monkeypatch):
     assert not list(run.glob("*.tmp"))
 
 
+
+def test_a_log_row_on_a_full_disk_names_its_csv(tmp_path, capsys, monkeypatch):
+    import csv
+
+    run = new_run("td3", "Pendulum-v1", tmp_path / "r", agent_overrides=TINY,
+                  run_overrides={"steps": 200, "eval_every": 200, "eval_episodes": 1, "log_every": 100})
+    header = csv.DictWriter.writerow
+
+    def full(self, row):
+        if isinstance(row.get("step"), int):                   # a row, not the header
+            raise ENOSPC
+        return header(self, row)
+    monkeypatch.setattr(csv.DictWriter, "writerow", full)
+    line = _one_line_error(capsys, ["train", "--resume", run, "--no-progress"])
+    assert (f"{run}/progress.csv" in line or f"{run}/episodes.csv" in line) and "no space left" in line.lower(), line
+
 # ---- 2. record holds only the frames it keeps, already scaled, as uint8 ----------------------------------
 def test_record_keeps_only_every_kth_frame_scaled_as_uint8(world, tmp_path, monkeypatch):
     import tinyrl.record

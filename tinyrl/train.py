@@ -680,8 +680,11 @@ class _CsvLog:
             self.file.flush()
 
     def write(self, row: dict) -> None:
-        self.writer.writerow(row)
-        self.file.flush()
+        try:
+            self.writer.writerow(row)
+            self.file.flush()
+        except OSError as e:                  # a failed write names no file: name this one (a full disk)
+            raise OSError(e.errno, e.strerror or str(e), self.file.name) from e
 
     def close(self) -> None:
         self.file.close()
