@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import math
 import os
@@ -26,6 +27,17 @@ from .errors import TinyRLError
 # OpenBLAS, OpenMP, MKL, and Apple's Accelerate (NumPy's BLAS on macOS arm64)
 BLAS_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
 PROBE_EPISODES = 5      # `eval --out` keeps probes (tinyrl.evaluate.probe) from the first 5 episodes
+
+OUT_OF_MEMORY = {               # per command, what to make smaller when it runs out of memory
+    "train": "a smaller buffer_size or network would fit",
+    "sweep": "a smaller buffer_size or network, or fewer --workers, would fit",
+    "eval": "fewer --episodes would fit",
+    "baseline": "fewer --episodes would fit",
+    "sweep-eval": "fewer --episodes would fit",
+    "analyze": "fewer --episodes would fit",
+    "record": "a larger --every, a smaller --scale, --max-steps or fewer --episodes would fit",
+    "plot": "fewer runs would fit",
+}
 
 
 def set_blas_threads(threads: int | None) -> None:
@@ -45,6 +57,26 @@ def set_blas_threads(threads: int | None) -> None:
 def _json_line(record: dict) -> str:
     """Strict JSON: a non-finite number (no best evaluation yet) is null, never NaN or -Infinity."""
     return json.dumps({k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in record.items()})
+
+
+def _check_episodes(episodes) -> None:
+    """--episodes in [1, tinyrl.evaluate.MAX_EPISODES], checked before a policy is loaded or an array made."""
+    from .evaluate import MAX_EPISODES
+
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise TinyRLError(f"--episodes {episodes}: it must be an integer in [1, {MAX_EPISODES}]")
+
+
+def _os_error(err: OSError) -> str:
+    """A failed read or write in one line: the file, the cause in words, and on a full disk what to do."""
+    cause = err.strerror or str(err)
+    cause = cause[:1].lower() + cause[1:]                     # "no space left on device"
+    where = f" {err.filename}" if err.filename else ""
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"cannot write{where}: {cause}; free some space (or write to another disk) and run it again"
+    if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return f"cannot write{where}: {cause}; choose a file in a folder you can write to"
+    return f"cannot access{where}: {cause}"
 
 
 def _check_out(out) -> None:
@@ -142,6 +174,7 @@ def cmd_eval(args) -> int:
     from .machine import fingerprint
     from .train import eval_policy_path
 
+    _check_episodes(args.episodes)
     _check_out(args.out)                             # before the episodes run, not after
     result, env_id = eval_policy_path(args.policy, args.env, args.episodes, args.seed,
                                       probe_episodes=PROBE_EPISODES if args.out else 0)
@@ -218,6 +251,7 @@ def cmd_sweep(args) -> int:
 def cmd_sweep_eval(args) -> int:
     from .sweep import evaluate_snapshots, write_summary
 
+    _check_episodes(args.episodes)
     evaluate_snapshots(args.sweep, args.threshold, episodes=args.episodes, seed=args.seed,
                        progress=not args.no_progress, max_return=args.max_return)
     _, table = write_summary(args.sweep, threshold=args.threshold)
@@ -229,6 +263,7 @@ def cmd_sweep_eval(args) -> int:
 def cmd_baseline(args) -> int:
     from .sweep import policy_baseline
 
+    _check_episodes(args.episodes)
     _check_out(args.out)
     record = policy_baseline(args.env, args.episodes, args.seed, args.policy)
     if args.out:
@@ -299,7 +334,7 @@ def main(argv=None) -> int:
     e = sub.add_parser("eval", help="evaluate a policy greedily")
     e.add_argument("policy", help="a run folder, a results folder or a policy .npz")
     e.add_argument("--env", help="environment id (default: the one it was trained on)")
-    e.add_argument("--episodes", type=int, default=100)
+    e.add_argument("--episodes", type=int, default=100, help="an integer in [1, 1000000] (default 100)")
     e.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
     e.add_argument("--json", action="store_true", help="print one JSON line")
     e.add_argument("--out", help="also write the summary and every return to this JSON file")
@@ -341,7 +376,8 @@ def main(argv=None) -> int:
     se.add_argument("sweep", metavar="SWEEP_DIR")
     se.add_argument("--threshold", type=float, required=True, help="the mean return a snapshot must reach "
                     "(negative: --threshold -200, or --threshold=-2e2)")
-    se.add_argument("--episodes", type=int, default=100, help="fresh episodes per snapshot (default 100)")
+    se.add_argument("--episodes", type=int, default=100, help="fresh episodes per snapshot, in [1, 1000000] "
+                    "(default 100)")
     se.add_argument("--seed", type=int, default=100, help="episode i is reset with seed + i (default 100)")
     se.add_argument("--max-return", type=float, metavar="M", help="an upper bound on one episode's return "
                     "(Pendulum-v1: 0; BipedalWalker-v3: 400): a snapshot's evaluation stops once even M on every "
@@ -355,7 +391,7 @@ def main(argv=None) -> int:
     b.add_argument("--env", required=True)
     b.add_argument("--policy", choices=("random", "zero"), default="random", help="random (default): "
                    "uniform actions; zero: always the zero action (Fetch: the arm stays still)")
-    b.add_argument("--episodes", type=int, default=100)
+    b.add_argument("--episodes", type=int, default=100, help="an integer in [1, 1000000] (default 100)")
     b.add_argument("--seed", type=int, default=0, help="seeds the action sampler; episode i is reset with seed + i")
     b.add_argument("--json", action="store_true", help="print one JSON line")
     b.add_argument("--out", metavar="F.json", help="also write the summary and every return to this file "
@@ -373,13 +409,13 @@ def main(argv=None) -> int:
     r = sub.add_parser("record", help="render a policy to an animated GIF (or a PNG strip of frames)")
     r.add_argument("policy", metavar="RUN_OR_POLICY", help="a run folder, a results folder or a policy .npz")
     r.add_argument("--out", required=True, help="walker.gif (animation) or walker.png (8 frames side by side)")
-    r.add_argument("--episodes", type=int, default=1, help="episodes to record (default 1)")
+    r.add_argument("--episodes", type=int, default=1, help="episodes to record, in [1, 1000000] (default 1)")
     r.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
     r.add_argument("--env", help="environment id (default: the one it was trained on)")
-    r.add_argument("--max-steps", type=int, help="stop each episode after this many steps")
-    r.add_argument("--every", type=int, default=1, help="keep every k-th frame (a smaller GIF)")
-    r.add_argument("--scale", type=float, default=1.0, help="resize frames by this factor, e.g. 0.5")
-    r.add_argument("--fps", type=float, help="GIF frames per second (default: real time)")
+    r.add_argument("--max-steps", type=int, help="stop each episode after this many steps (≥ 1)")
+    r.add_argument("--every", type=int, default=1, help="keep every k-th frame (a smaller GIF), k in [1, 1000]")
+    r.add_argument("--scale", type=float, default=1.0, help="resize frames by this factor, in (0, 4], e.g. 0.5")
+    r.add_argument("--fps", type=float, help="GIF frames per second, in [0.01, 1000] (default: real time)")
     r.set_defaults(func=cmd_record)
 
     g = sub.add_parser("gradcheck", help="check every layer's backward against finite differences")
@@ -393,11 +429,11 @@ def main(argv=None) -> int:
         print(f"tinyrl: error: {err}", file=sys.stderr)
         return err.exit_code
     except OSError as err:                   # a failed read or write: a full disk, a folder not writable
-        where = f" {err.filename}" if err.filename else ""
-        print(f"tinyrl: error: cannot access{where}: {err.strerror or err}", file=sys.stderr)
+        print(f"tinyrl: error: {_os_error(err)}", file=sys.stderr)
         return 2
     except MemoryError:
-        print("tinyrl: error: out of memory (a smaller buffer_size or network would fit)", file=sys.stderr)
+        advice = OUT_OF_MEMORY.get(args.command, "close other programs and run it again")
+        print(f"tinyrl: error: out of memory in tinyrl {args.command} ({advice})", file=sys.stderr)
         return 2
     except KeyboardInterrupt as err:
         print(f"tinyrl: interrupted{': ' + str(err) if str(err) else ''}", file=sys.stderr)

@@ -11,6 +11,9 @@ from .errors import DivergedError, TinyRLError
 
 # Steps of an episode whose observation, and the policy's action there, an evaluation keeps as probes.
 PROBE_STEPS = (0, 10, 100, 1000)
+MAX_EPISODES = 1_000_000
+"""The most episodes one evaluation runs: its two (episodes,) float64 arrays then take 16 MB (``--episodes
+10**12`` asked for 16 TB), and a million episodes are far more than any comparison needs."""
 
 
 class Evaluation(NamedTuple):
@@ -40,7 +43,8 @@ def probe(episode: int, step: int, obs, action) -> dict:
 
 
 def evaluate(policy, env, episodes: int, seed: int, stop=None, probe_episodes: int = 0) -> Evaluation:
-    """Run ``episodes`` episodes with env.reset(seed=seed + i) and record their returns (and successes).
+    """Run ``episodes`` episodes (1 to MAX_EPISODES) with env.reset(seed=seed + i) and record their
+    returns (and successes).
 
     ``policy`` maps one observation (a goal environment's dict as it comes) to an action in the
     environment's units. A policy that outputs NaN/inf, or an episode whose return is not finite, is a
@@ -52,8 +56,9 @@ def evaluate(policy, env, episodes: int, seed: int, stop=None, probe_episodes: i
     ``probe_episodes``: in the first that many episodes, keep the observation and action at each step of
     PROBE_STEPS the episode reaches (``probe`` says why); ``probes`` is None when 0.
     """
-    if episodes < 1 or seed < 0:
-        raise TinyRLError(f"evaluation needs episodes ≥ 1 and a seed ≥ 0, got {episodes} episodes, seed {seed}")
+    if not 1 <= episodes <= MAX_EPISODES or seed < 0:           # checked before the arrays are allocated
+        raise TinyRLError(f"evaluation needs episodes in [1, {MAX_EPISODES}] and a seed ≥ 0, got {episodes} "
+                          f"episodes, seed {seed}")
     returns, successes = np.zeros(episodes), np.zeros(episodes)
     has_success, probes = False, ([] if probe_episodes > 0 else None)
     for i in range(episodes):
