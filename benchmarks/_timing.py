@@ -64,4 +64,7 @@ def torch_or_none():
 
 
 def machine():
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} vCPU, Python {platform.python_version()}, numpy {np.__version__}"
+    """The CPU, its SIMD level and BLAS kernel as tinyrl.machine records them: a speed means nothing
+    without them (the same code ran several times slower on an AMD EPYC's AVX2 kernels)."""
+    from tinyrl.machine import describe, fingerprint
+    return f"{describe(fingerprint())}, {os.cpu_count()} vCPU, Python {platform.python_version()}"
