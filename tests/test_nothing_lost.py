@@ -258,3 +258,19 @@ def test_resuming_through_another_spelling_of_the_path_gives_the_same_policies(t
     train(other, progress=False)
     for name in POLICIES:
         assert policy_sha256(ref / name) == policy_sha256(run / name), name
+
+
+def test_a_resume_on_another_numeric_path_is_recorded_in_config_json(tmp_path, monkeypatch):
+    """From the step a run resumes on another machine, its digits are that machine's: config.json's
+    "changes" say so (with that machine's fingerprint); a resume on the same machine adds nothing."""
+    run = new_run("td3", "Pendulum-v1", tmp_path / "run", agent_overrides=TINY,
+                  run_overrides={"steps": 600, "eval_every": 300, "eval_episodes": 1, "checkpoint_every": 200})
+    train(run, steps=200, progress=False)
+    train(run, steps=400, progress=False)                        # same machine: no change recorded
+    assert "changes" not in json.loads((run / "config.json").read_text())
+    other = {**train_module.fingerprint(), "blas_kernel": "Haswell"}
+    other["key"] = train_module.numeric_key(other)
+    monkeypatch.setattr(train_module, "fingerprint", lambda: other)
+    train(run, progress=False)
+    changes = json.loads((run / "config.json").read_text())["changes"]
+    assert [c["step"] for c in changes] == [400] and changes[0]["machine"]["blas_kernel"] == "Haswell"

@@ -64,7 +64,7 @@ from .envs import ActionScaler, EnvRunner, input_dim, is_goal_env, make_env, obs
 from .errors import DivergedError, TinyRLError
 from .evaluate import evaluate
 from .her import HERBuffer
-from .machine import fingerprint
+from .machine import describe, fingerprint, numeric_key
 from .nn import MLP
 from .normalizer import Normalizer
 from .policy import load_policy, save_policy
@@ -400,8 +400,8 @@ def train(run_dir, steps: int | None = None, progress: bool = True, changes: dic
         ckpt_path = run_dir / "checkpoint.npz"
         at_step = int(read_meta(ckpt_path, what="checkpoint").get("step", 0)) if ckpt_path.exists() else 0
         save_changes = None
-        if changes:
-            config, save_changes = _apply_changes(run_dir, config, changes, at_step)
+        if changes or ckpt_path.exists():          # a resume: what it changes, and where it runs
+            config, save_changes = _apply_changes(run_dir, config, changes or {}, at_step)
         run, agent_settings = _parse_config(config, run_dir / "config.json")
         if steps is not None:
             try:
@@ -490,6 +490,14 @@ def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> 
             updated[part][key] = list(value) if isinstance(value, tuple) else value
             done.setdefault(part, {})[key] = [old, value]
             said.append(f"{key} {value!r} (was {old!r})")
+    # A resume on another numeric path (another CPU, BLAS kernel, SIMD level or thread count) is a
+    # change too: from this step on the run's digits are that machine's (tinyrl.machine).
+    here, last = fingerprint(), config.get("machine") or {}
+    for change in config.get("changes", []):
+        last = change.get("machine", last)
+    if numeric_key(last) is None or numeric_key(last) != here["key"]:
+        done["machine"] = here
+        said.append(f"on another machine ({describe(here)})")
     if not done:
         return config, None
     config = {**config, **updated, "changes": [*config.get("changes", []), {"step": at_step, **done}]}
