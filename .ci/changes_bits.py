@@ -10,7 +10,8 @@ given variables, each in a fresh process:
   of the first 300 steps of results/td3-BipedalWalker-v3, as the result tests re-run them;
 - training: 400 steps of TD3 on Pendulum with 256-256 networks and batch 256 (300 gradient steps),
   as the learning tests train: the actor's weights at the end.
-It prints, for each, whether the bits differ. Never sets OPENBLAS_CORETYPE (the brief forbids it).
+It prints, for each, whether the bits differ. It refuses OPENBLAS_CORETYPE: forcing another CPU's kernel
+is not a path CI may take (it can pick instructions the CPU lacks).
 """
 
 import hashlib
@@ -78,6 +79,8 @@ def main(argv) -> int:
     if argv == ["--compute"]:
         print(json.dumps(compute()))
         return 0
+    if not argv or any("=" not in arg for arg in argv):
+        sys.exit("changes_bits: give the settings as VAR=VALUE, e.g. OPENBLAS_NUM_THREADS=2")
     extra = dict(arg.split("=", 1) for arg in argv)
     if "OPENBLAS_CORETYPE" in extra:
         sys.exit("changes_bits: OPENBLAS_CORETYPE is not a numeric path CI may use")

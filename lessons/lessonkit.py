@@ -9,8 +9,8 @@ command line, or the environment variable ``TINYRL_LESSON_FULL=1`` in a notebook
 ``--seed N`` (or ``TINYRL_LESSON_SEED=N``) trains the lessons' agents from another seed (default 0):
 a claim that an agent learns should hold for every seed, not only the one the lesson was written with.
 
-One BLAS thread: importing lessonkit limits NumPy's BLAS to one thread for the rest of the process
-(threadpoolctl's limit, which works even when NumPy was imported first), whatever
+One BLAS thread: importing lessonkit loads NumPy and limits its BLAS to one thread for the rest of the
+process (threadpoolctl's limit, which holds whichever was imported first), whatever
 OPENBLAS_NUM_THREADS says. The lessons' times and numbers are those of one thread; with two, small
 float32 products cost more than they save, and a training run's numbers change (another summation
 order).
@@ -25,14 +25,17 @@ import os
 import sys
 from pathlib import Path
 
+import numpy  # noqa: F401  (loaded first: threadpoolctl limits only libraries already loaded)
 from threadpoolctl import threadpool_limits
 
 FULL = "--full" in sys.argv[1:] or os.environ.get("TINYRL_LESSON_FULL", "") not in ("", "0")
 
 
 def _seed() -> int:
-    args = sys.argv[1:]
-    text = args[args.index("--seed") + 1] if "--seed" in args[:-1] else os.environ.get("TINYRL_LESSON_SEED", "0")
+    args = [part for arg in sys.argv[1:] for part in (arg.split("=", 1) if arg.startswith("--seed=") else [arg])]
+    if args[-1:] == ["--seed"]:
+        raise SystemExit("--seed needs a value: the lesson seed, a whole number ≥ 0, e.g. --seed 3")
+    text = args[args.index("--seed") + 1] if "--seed" in args else os.environ.get("TINYRL_LESSON_SEED", "0")
     try:
         seed = int(text)
     except ValueError:

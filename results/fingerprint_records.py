@@ -17,6 +17,11 @@ For every results/**/eval.json and eval_best.json without a "machine" field:
 
 The run configs (config.json) under results/ get the same "cpu" note in their "machine" block.
 --check: change nothing, print what would be done.
+
+Run it as the tests run, with one BLAS thread (OPENBLAS_NUM_THREADS=1): the thread count is part of the
+fingerprint, and the fingerprint listed under "reproduced" is the one the tests must have to be held
+to every digit. (The script that ran on 2026-12-18 had no gymnasium_robotics field yet; it was added to
+those entries afterwards, 1.4.2, the version installed from constraints.txt.)
 """
 
 import json
@@ -32,9 +37,10 @@ RECORDS = {"eval.json": "policy.npz", "eval_best.json": "best_policy.npz"}
 EPISODES = 5
 MADE_ON = {"arch": "x86_64", "cpu": "Intel Xeon with AVX-512 (x86_64 VM, 2 vCPU), as the README names it",
            "numpy_simd": None, "blas": None, "blas_kernel": None, "blas_version": None, "blas_threads": 1,
-           "numpy": "2.4.6", "python": "3.11.7", "key": None,
-           "note": "made before records carried a fingerprint: the BLAS kernel and NumPy's SIMD dispatch "
-                   "were not recorded"}
+           "numpy": "2.4.6", "gymnasium": "1.4.0", "box2d": "2.3.10", "mujoco": "3.11.0",
+           "gymnasium_robotics": "1.4.2", "python": "3.11.7", "key": None,
+           "note": "made before records carried a fingerprint: the BLAS kernel and NumPy's SIMD dispatch were not "
+                   "recorded; the package versions are those constraints.txt pins for the committed results"}
 
 
 def main(check: bool) -> int:

@@ -243,3 +243,23 @@ def test_help_says_the_ranges_the_code_checks(capsys):
             main([*command, "--help"])
         text = " ".join(capsys.readouterr().out.split())
         assert all(r in text for r in ranges), text
+
+
+def test_a_png_strip_of_a_long_recording_holds_few_frames_evenly_spaced(monkeypatch):
+    """A strip shows STRIP_FRAMES frames: however many steps are recorded, record holds fewer than
+    2 · thin_to of them, thinned so that they stay evenly spaced over the whole recording."""
+    import tinyrl.record as rec
+    from tinyrl.envs import make_env
+
+    env, position = make_env("Pendulum-v1"), [-1]                # frame n of the recording: the n-th reset/step
+    for name in ("reset", "step"):
+        real = getattr(env, name)
+        setattr(env, name, lambda *a, _real=real, **k: (position.__setitem__(0, position[0] + 1), _real(*a, **k))[1])
+    monkeypatch.setattr(rec, "_render", lambda e: np.full((2, 2), position[0], np.int64))
+    monkeypatch.setattr(rec, "_resized", lambda frame, scale: frame)
+    frames = rec._episode_frames(env, lambda obs: np.zeros(1, np.float32), episodes=5, seed=0, max_steps=None,
+                                 thin_to=8 * rec.STRIP_FRAMES)
+    kept = [int(f[0, 0]) for f in frames]
+    assert position[0] + 1 == 5 * 201 and 4 * rec.STRIP_FRAMES <= len(kept) < 16 * rec.STRIP_FRAMES, kept
+    assert kept[0] == 0 and len(set(np.diff(kept).tolist())) == 1, f"kept frames not evenly spaced: {kept}"
+    assert kept[-1] > 5 * 201 - 2 * (kept[1] - kept[0]), "the strip does not reach the end of the recording"

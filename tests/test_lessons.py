@@ -143,10 +143,11 @@ def test_lessons_use_one_blas_thread_whatever_the_environment_says():
     import os
     import subprocess
 
-    code = ("import numpy, lessonkit\nfrom threadpoolctl import threadpool_info\n"
-            "print([lib['num_threads'] for lib in threadpool_info() if lib['user_api'] == 'blas'])")
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
-    out = subprocess.run([sys.executable, "-c", code], cwd=LESSON_DIR, env=env, capture_output=True, text=True,
-                         timeout=60)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "[1]", out.stdout
+    for first in ("numpy, lessonkit", "lessonkit, numpy"):              # either import order
+        code = (f"import {first}\nfrom threadpoolctl import threadpool_info\n"
+                "print([lib['num_threads'] for lib in threadpool_info() if lib['user_api'] == 'blas'])")
+        out = subprocess.run([sys.executable, "-c", code], cwd=LESSON_DIR, env=env, capture_output=True, text=True,
+                             timeout=60)
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip() == "[1]", f"import {first}: {out.stdout}"

@@ -269,7 +269,6 @@ def test_a_resume_on_another_numeric_path_is_recorded_in_config_json(tmp_path, m
     train(run, steps=400, progress=False)                        # same machine: no change recorded
     assert "changes" not in json.loads((run / "config.json").read_text())
     other = {**train_module.fingerprint(), "blas_kernel": "Haswell"}
-    other["key"] = train_module.numeric_key(other)
     monkeypatch.setattr(train_module, "fingerprint", lambda: other)
     train(run, progress=False)
     changes = json.loads((run / "config.json").read_text())["changes"]

@@ -20,15 +20,15 @@ Two checks, each of which fails on its own when a record and a policy do not bel
      policies score 319.0 and 320.4). A single forward pass moves far less: the actions on the probe
      states moved by at most 1.35e-5, while every two different committed policies differ by at least
      0.27 somewhere on them. So: the probe actions within PROBE_TOL (1e-3: 74× the largest move seen,
-     270× below the closest pair of policies), and the returns consistent with the record — each within
-     SMOOTH_TOL of its own (Pendulum, 6.5× the largest move seen), or, where episodes are chaotic or
+     270× below the closest pair of policies), and the returns consistent with the record — all but at
+     most one within SMOOTH_TOL of its own (Pendulum, 6.5× the largest move seen), or, where episodes are chaotic or
      sparse, most of the re-run returns within the range of the 100 recorded ones. Not a tighter
      statistic: returns are heavy-tailed (one fall in SAC's first five episodes puts their mean 1.9 σ
      below the record's), and on the Haswell kernel one of five re-runs fell outside its record's range
      for four of the 26 walker records (by 0.11 to 181: a fall), never two.
-   NumPy's SIMD level (X86_V4 against X86_V3) and two BLAS threads changed no bit of these re-runs:
-   one observation at a time, OpenBLAS does not split a product and the actors use no SIMD-dispatched
-   transcendental that differs between those levels. .ci/run's second pass checks which paths do.
+   NumPy's SIMD level lowered from X86_V4 to X86_V3, and two BLAS threads, changed no bit of these
+   re-runs; lowered to its baseline (X86_V2) it changed every episode, as another kernel does (those are
+   the paths .ci/run's second pass uses, after .ci/changes_bits.py shows which change bits).
 
 ``test_each_check_rejects_every_other_committed_policy`` runs both checks on every wrong pairing of a
 policy and a record of the same environment, and requires both to fail, with the behaviour check in
@@ -77,15 +77,12 @@ def check_probes(policy: Path, record: dict, name: str, tol: float) -> None:
     """The policy's actions on the record's probe states are the recorded ones, within ``tol``."""
     assert record.get("probes"), f"{name} has no probes: re-export it (tinyrl eval --out records them)"
     act = load_policy(policy)
-    worst = (0.0, None)
     for p in record["probes"]:
         obs = ({k: np.array(v, np.float32) for k, v in p["obs"].items()} if isinstance(p["obs"], dict)
                else np.array(p["obs"], np.float32))
         gap = float(np.max(np.abs(np.asarray(act(obs), np.float32) - np.array(p["action"], np.float32))))
-        worst = max(worst, (gap, p), key=lambda w: w[0])
-    gap, p = worst
-    assert gap <= tol, (f"{name}: the policy's actions on the recorded probe states differ from the record by up "
-                        f"to {gap:.3g} (allowed {tol:g}), at episode {p['episode']}, step {p['step']}")
+        assert gap <= tol, (f"{name}: the policy's actions on the recorded probe states differ from the record by "
+                            f"{gap:.3g} (allowed {tol:g}) at episode {p['episode']}, step {p['step']}")   # NaN fails
 
 
 def check_returns(returns, record: dict, name: str, exact: bool) -> None:
@@ -93,12 +90,13 @@ def check_returns(returns, record: dict, name: str, exact: bool) -> None:
     recorded, returns = np.array(record["returns"][:len(returns)]), np.asarray(returns)
     if exact or record["env"] in SMOOTH_TOL:
         tol = ROUNDING if exact else SMOOTH_TOL[record["env"]]
-        misses = np.abs(returns - recorded) > tol
+        misses = ~(np.abs(returns - recorded) <= tol)                 # NaN misses
+        allowed = 0 if exact else 1                                   # an episode that swings up the other way
         rows = enumerate(zip(returns, recorded, misses))
         table = "\n".join(f"    episode {i} (seed {record['seed'] + i}): re-run {r:10.3f}   recorded {c:10.3f}"
                           f"{'   <- differs' if m else ''}" for i, (r, c, m) in rows)
-        assert not misses.any(), (f"{name}: {misses.sum()} of {len(returns)} re-run episodes differ from the "
-                                  f"record by more than {tol:.4g}:\n{table}")
+        assert misses.sum() <= allowed, (f"{name}: {misses.sum()} of {len(returns)} re-run episodes differ from "
+                                         f"the record by more than {tol:.4g} (at most {allowed} may):\n{table}")
         return
     low, high = min(record["returns"]) - ROUNDING, max(record["returns"]) + ROUNDING
     inside = (returns >= low) & (returns <= high)

@@ -101,7 +101,8 @@ def record(policy_or_run, out, episodes: int = 1, seed: int = 0, fps: float | No
         if input_dim(layout) != policy.obs_dim or ("desired_goal" in layout) != ("desired_goal" in policy.layout):
             raise TinyRLError(f"the policy takes observations {policy.layout} but {env_id} gives {layout}: "
                               f"it was trained on {policy.meta['env']}")
-        frames = _episode_frames(env, policy, int(episodes), int(seed), max_steps, int(every), float(scale))
+        frames = _episode_frames(env, policy, int(episodes), int(seed), max_steps, int(every), float(scale),
+                                 thin_to=8 * STRIP_FRAMES if kind == ".png" else None)
         render_fps = float(env.metadata.get("render_fps") or 30)
     finally:
         env.close()
@@ -117,21 +118,28 @@ def gif_frame_ms(fps: float) -> int:
 
 
 def _episode_frames(env, policy, episodes: int, seed: int, max_steps: int | None, every: int = 1,
-                    scale: float = 1.0) -> list[np.ndarray]:
+                    scale: float = 1.0, thin_to: int | None = None) -> list[np.ndarray]:
     """Every ``every``-th frame of the episodes in a row, each (round(H·scale), round(W·scale), 3) uint8.
 
     An episode's frames are its first state, then one after every step; frame n of all of them is kept
     when n % every == 0 (``frames[::every]`` of the whole sequence). A frame not kept is never rendered,
     and a kept one is resized as soon as it is rendered, so what is held is what the output needs: the
     raw 1.6 GB of four Pendulum episodes at scale 1 is never in memory at once. Kept frames over
-    MAX_FRAME_BYTES in all are a TinyRLError."""
+    MAX_FRAME_BYTES in all are a TinyRLError.
+
+    ``thin_to`` (a PNG strip, which shows only STRIP_FRAMES of them): whenever 2·thin_to frames are held,
+    every second one is dropped and ``every`` doubles, so that at most 2·thin_to frames, evenly spaced
+    over the episodes so far, are ever held, however long the episodes."""
     frames, held, n = [], 0, 0
 
     def keep():
-        nonlocal held, n
+        nonlocal held, n, every
         if n % every == 0:
             frames.append(_resized(_render(env), scale))
             held += frames[-1].nbytes
+            if thin_to is not None and len(frames) >= 2 * thin_to:
+                frames[:] = frames[::2]                  # frame k·2·every of the sequence, for every k
+                held, every = sum(f.nbytes for f in frames), 2 * every
             if held > MAX_FRAME_BYTES:
                 raise TinyRLError(f"the {len(frames)} frames kept so far already take {held / 2**20:.0f} MiB, more "
                                   f"than record holds ({MAX_FRAME_BYTES / 2**20:.0f} MiB): keep fewer with a larger "

@@ -64,7 +64,7 @@ from .envs import ActionScaler, EnvRunner, input_dim, is_goal_env, make_env, obs
 from .errors import DivergedError, TinyRLError
 from .evaluate import evaluate
 from .her import HERBuffer
-from .machine import describe, fingerprint, numeric_key
+from .machine import describe, fingerprint, numeric_fields
 from .nn import MLP
 from .normalizer import Normalizer
 from .policy import load_policy, save_policy
@@ -495,9 +495,9 @@ def _apply_changes(run_dir: Path, config: dict, changes: dict, at_step: int) -> 
     here, last = fingerprint(), config.get("machine") or {}
     for change in config.get("changes", []):
         last = change.get("machine", last)
-    if numeric_key(last) is None or numeric_key(last) != here["key"]:
+    if numeric_fields(last) != numeric_fields(here):
         done["machine"] = here
-        said.append(f"on another machine ({describe(here)})")
+        said.append(f"on another numeric path ({describe(here)})")
     if not done:
         return config, None
     config = {**config, **updated, "changes": [*config.get("changes", []), {"step": at_step, **done}]}
