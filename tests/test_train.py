@@ -27,19 +27,42 @@ def rows(path):
         return list(csv.DictReader(f))
 
 
-@pytest.mark.parametrize("algo,seed", [("td3", 1), ("ddpg", 0)])
-def test_learns_pendulum(tmp_path, algo, seed):
-    """6,000 steps (about 6 s) take the greedy policy far above a uniform random one on the same
-    evaluation episodes: random scores about −1,200 to −1,500; a learned swing-up −150 to −700."""
-    run = new_run(algo, "Pendulum-v1", tmp_path / "run", seed=seed, agent_overrides=SMALL,
-                  run_overrides={"steps": 6000, "eval_every": 3000, "eval_episodes": 5})
+# Each learning test's settings and bar, chosen from its margin over seeds 0–9 on three numeric paths of
+# one Intel Xeon (AVX-512): the default (OpenBLAS SkylakeX kernel), NumPy's SIMD held to its baseline, and
+# OpenBLAS's Haswell kernel with two threads (the kernel an AMD EPYC with AVX2 gets, where two threads
+# change the bits). A numeric path sends a training run elsewhere much as another seed does, so the bar
+# must hold for every seed, not only the one tested. Uniformly random actions score −1,200 to −1,500.
+# - DDPG, 64-64 networks, 6,000 steps: final evaluation −146.7 to −159.1 in 28 of the 30 runs, −478 and
+#   −622 for seed 8 (default, SIMD), never worse: the bar −800 and 400 above random.
+# - TD3 learns later and wobbles (its first swing-ups are lost and found again), so it is judged by its
+#   best evaluation, every 2,000 of 8,000 steps, with its Pendulum preset (256-256): −150 to −248 in the
+#   committed 10-seed sweep (results/sweep-td3-Pendulum-v1, default path), −157 for the seeds measured on
+#   the other paths; the bar −400. With 64-64 networks and 6,000 steps (this test until 2026-12-18) the
+#   final evaluation was −155 to −785 on the default path and −1,104 (seed 4) with the SIMD lowered, and
+#   seed 1 scored −827 on an AMD EPYC: the lucky seed the test passed with was not a margin.
+LEARNING = {
+    "ddpg": dict(agent=SMALL, run={"steps": 6000, "eval_every": 3000, "eval_episodes": 5}, judge="final", bar=-800),
+    "td3": dict(agent={}, run={"steps": 8000, "eval_every": 2000, "eval_episodes": 5}, judge="best", bar=-400),
+}
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_learns_pendulum(tmp_path, algo):
+    """A short run (seed 0) takes the greedy policy far above a uniform random one on the same
+    evaluation episodes; LEARNING says how each bar was chosen."""
+    spec = LEARNING[algo]
+    run = new_run(algo, "Pendulum-v1", tmp_path / "run", seed=0, agent_overrides=spec["agent"],
+                  run_overrides=spec["run"])
     train(run, progress=False)
-    trained = float(rows(run / "progress.csv")[-1]["eval_mean"])
+    evals = [float(r["eval_mean"]) for r in rows(run / "progress.csv") if r["eval_mean"] != ""]
+    trained = evals[-1] if spec["judge"] == "final" else max(evals)
     env = make_env("Pendulum-v1")
     env.action_space.seed(0)
     random_mean = evaluate(lambda obs: env.action_space.sample(), env, 5, seed=1_000_000).returns.mean()
     assert random_mean < -900
-    assert trained > random_mean + 400 and trained > -800, f"trained {trained:.0f} vs random {random_mean:.0f}"
+    assert trained > random_mean + 400 and trained > spec["bar"], (
+        f"{algo}: {spec['judge']} evaluation {trained:.0f} (all: {np.round(evals)}) vs random {random_mean:.0f}, "
+        f"bar {spec['bar']}")
 
 
 def test_run_folder_contents_and_policy_api(tmp_path):
