@@ -36,8 +36,9 @@ def rows(path):
 #   −622 for seed 8 (default, SIMD), never worse: the bar −800 and 400 above random.
 # - TD3 learns later and wobbles (its first swing-ups are lost and found again), so it is judged by its
 #   best evaluation, every 2,000 of 8,000 steps, with its Pendulum preset (256-256): −150 to −248 in the
-#   committed 10-seed sweep (results/sweep-td3-Pendulum-v1, default path), −157 for the seeds measured on
-#   the other paths; the bar −400. With 64-64 networks and 6,000 steps (this test until 2026-12-18) the
+#   committed 10-seed sweep (results/sweep-td3-Pendulum-v1, default path), −151 to −157 with the SIMD
+#   lowered (seeds 0–8), −151 on the Haswell kernel with two threads (seed 0 only: the others were not
+#   run in time); the bar −400. With 64-64 networks and 6,000 steps (this test until 2026-12-18) the
 #   final evaluation was −155 to −785 on the default path and −1,104 (seed 4) with the SIMD lowered, and
 #   seed 1 scored −827 on an AMD EPYC: the lucky seed the test passed with was not a margin.
 LEARNING = {
