@@ -201,13 +201,16 @@ checks("and beats its untrained self by more than 800", after > before + 800, f"
 # %%
 bias = [q - g for _, _, q, g in log]
 print("Q − G at each evaluation: " + ", ".join(f"{b:+.1f}" for b in bias))
-checks("Q falls towards the discounted return: by the end the gap is under a fifth of its first value",
-       abs(bias[-1]) < abs(bias[0]) / 5, f"{bias[0]:+.1f} -> {bias[-1]:+.1f}")
-# The critic lags the policy it judges: compare them at the last evaluation where the policy swings up
-# (above −250; for seed 6 that is 8,000 steps, before its dip). Over seeds 0–9 the gap there was 0.7 % to
-# 7.3 % of G.
+# The critic judges the policy of the moment and lags it: when an evaluation dips (the policy has just
+# lost a swing-up), G drops at once and Q follows later. So the critic is judged at the last
+# evaluation where the policy swings up (greedy return above −250). Over seeds 0–9, and seed 0 with
+# NumPy's SIMD held to its baseline (whose last evaluation dipped to −520), the gap there was 0.7 % to
+# 7.3 % of G and under 3 % of its first value.
 good = max(k for k in range(len(log)) if log[k][1] > -250)
-checks("at the last evaluation where it swings up, Q(s₀, μ(s₀)) is within 15 % of the return it really earns",
+print(f"the last evaluation where the policy swings up: step {log[good][0]:,}")
+checks("Q falls towards the discounted return: the gap shrinks to under a tenth of its first value",
+       abs(bias[good]) < abs(bias[0]) / 10, f"{bias[0]:+.1f} -> {bias[good]:+.1f}")
+checks("there, Q(s₀, μ(s₀)) is within 15 % of the return the policy really earns",
        abs(bias[good]) < 0.15 * abs(log[good][3]),
        f"step {log[good][0]:,}: Q {log[good][2]:.1f} vs G {log[good][3]:.1f}")
 
