@@ -268,8 +268,9 @@ def test_a_resume_on_another_numeric_path_is_recorded_in_config_json(tmp_path, m
     train(run, steps=200, progress=False)
     train(run, steps=400, progress=False)                        # same machine: no change recorded
     assert "changes" not in json.loads((run / "config.json").read_text())
-    other = {**train_module.fingerprint(), "blas_kernel": "Haswell"}
+    here = train_module.fingerprint()
+    other = {**here, "blas_kernel": f"another kernel than {here['blas_kernel']}"}
     monkeypatch.setattr(train_module, "fingerprint", lambda: other)
     train(run, progress=False)
     changes = json.loads((run / "config.json").read_text())["changes"]
-    assert [c["step"] for c in changes] == [400] and changes[0]["machine"]["blas_kernel"] == "Haswell"
+    assert [c["step"] for c in changes] == [400] and changes[0]["machine"] == other
