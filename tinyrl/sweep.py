@@ -56,6 +56,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from .errors import TinyRLError
+from .machine import fingerprint
 
 ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "VECLIB_MAXIMUM_THREADS": "1"}
@@ -789,6 +790,7 @@ def policy_baseline(env_id: str, episodes: int = 100, seed: int = 0, policy: str
               "returns": [round(float(r), 3) for r in result.returns]}
     if result.successes is not None:
         record["successes"] = [int(x) for x in result.successes]
+    record["machine"] = fingerprint()                  # where these digits were made (tinyrl.machine)
     return record
 
 
@@ -875,7 +877,7 @@ def evaluate_snapshots(sweep_dir, threshold: float, episodes: int = 100, seed: i
                 first = step
                 break
         results[r.name] = {"setting": r.setting, "seed": r.seed, "first_step": first, "snapshots": len(snapshots),
-                           "max_return": max_return, "evaluated": evaluated}
+                           "max_return": max_return, "evaluated": evaluated, "machine": fingerprint()}
         atomic_write_text(path, json.dumps({**key, "runs": {**kept, **results}}, indent=2) + "\n")
         if progress:
             reached = f"reaches {threshold:g} at step {first:,}" if first is not None else \
