@@ -3,3 +3,17 @@ import os
 # One BLAS thread per test process: the suite's numbers don't depend on it and this keeps runs steady.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+TINY = {"hidden": [8, 8], "start_steps": 100, "batch_size": 16}      # networks small enough for a second
+
+
+def finished_tiny_run(folder):
+    """A finished 400-step TD3 Pendulum run with TINY networks in ``folder`` (evaluations at 200 and 400,
+    checkpoints every 200 steps): the earlier run that fixtures build their odd files around."""
+    from tinyrl.train import new_run, train
+
+    run = new_run("td3", "Pendulum-v1", folder, agent_overrides=TINY,
+                  run_overrides={"steps": 400, "eval_every": 200, "eval_episodes": 1, "checkpoint_every": 200,
+                                 "log_every": 100})
+    train(run, progress=False)
+    return run

@@ -8,12 +8,12 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from conftest import TINY, finished_tiny_run
 
 from tinyrl.checkpoint import load_npz, save_npz
 from tinyrl.cli import main
-from tinyrl.train import new_run, train
+from tinyrl.train import new_run
 
-TINY = {"hidden": [8, 8], "start_steps": 100, "batch_size": 16}
 ENOSPC = OSError(errno.ENOSPC, "No space left on device")
 OLD = b"the old file, whole"
 
@@ -22,10 +22,7 @@ OLD = b"the old file, whole"
 def world(tmp_path_factory):
     """A tiny finished Pendulum run, a policy whose metadata names env 5, and a progress.csv with a bad cell."""
     root = tmp_path_factory.mktemp("world")
-    run = new_run("td3", "Pendulum-v1", root / "run", agent_overrides=TINY,
-                  run_overrides={"steps": 400, "eval_every": 200, "eval_episodes": 1, "checkpoint_every": 200,
-                                 "log_every": 100})
-    train(run, progress=False)
+    run = finished_tiny_run(root / "run")
     arrays, meta = load_npz(run / "policy.npz")
     save_npz(root / "env5.npz", arrays, dict(meta, env=5))
     for name, std in (("bad_std", "abc"), ("huge_step", None)):

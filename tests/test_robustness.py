@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import TINY, finished_tiny_run
 
 from tinyrl.agents import AGENTS
 from tinyrl.checkpoint import load_npz, save_npz
@@ -18,7 +19,6 @@ from tinyrl.cli import main
 from tinyrl.errors import TinyRLError
 from tinyrl.train import RunConfig, _truncate_csv, new_run, train
 
-TINY = {"hidden": [8, 8], "start_steps": 100, "batch_size": 16}
 PENDULUM = ["train", "td3", "--env", "Pendulum-v1", "--no-progress"]
 
 
@@ -26,10 +26,7 @@ PENDULUM = ["train", "td3", "--env", "Pendulum-v1", "--no-progress"]
 def world(tmp_path_factory):
     """An earlier, finished run and the odd files the cases point at."""
     root = tmp_path_factory.mktemp("world")
-    run = new_run("td3", "Pendulum-v1", root / "earlier", agent_overrides=TINY,
-                  run_overrides={"steps": 400, "eval_every": 200, "eval_episodes": 1, "checkpoint_every": 200,
-                                 "log_every": 100})
-    train(run, progress=False)
+    run = finished_tiny_run(root / "earlier")
     np.save(root / "array.npy", np.zeros(3))
     (root / "a_file").write_text("not a folder")
     orphan = root / "orphan"                       # run files, but no config.json
