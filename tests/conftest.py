@@ -1,5 +1,9 @@
 import os
 
+# OPENBLAS_CORETYPE as the machine or the user set it before the tests started (some machines set one):
+# tests check that nothing in the suite changes it, not that it is absent.
+INHERITED_CORETYPE = os.environ.get("OPENBLAS_CORETYPE")
+
 # One BLAS thread per test process: the suite's numbers don't depend on it and this keeps runs steady.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")

@@ -10,6 +10,7 @@ import re
 from pathlib import Path
 
 import pytest
+from conftest import INHERITED_CORETYPE
 
 from tinyrl import kernels
 from tinyrl.bench import duration, estimate, kernel_advice
@@ -37,7 +38,7 @@ def test_quick_bench_reports_every_field_in_seconds(capsys):
     assert r["run"]["steps"] == 20_000 and r["run"]["start_steps"] == 1_000     # the Pendulum preset's
     assert r["run"]["eval_steps_max"] == math.ceil(20_000 / 2_000) * 10 * 200   # 10 evaluations × 10 × 200
     assert "kernels" not in r                                                   # --quick skips them
-    assert "OPENBLAS_CORETYPE" not in os.environ
+    assert os.environ.get("OPENBLAS_CORETYPE") == INHERITED_CORETYPE           # the bench left it as it was
 
 
 def test_reported_estimate_is_the_rates_arithmetic(capsys):
@@ -119,8 +120,20 @@ def test_compare_kernels_takes_turns_and_measures_each_loaded_kernel_once(monkey
 def test_child_environment_sets_the_kernel_only_for_the_child():
     env = kernels._child_env("Sandybridge")
     assert env["OPENBLAS_CORETYPE"] == "Sandybridge" and env["OPENBLAS_NUM_THREADS"] == "1"
+    # None: the child inherits this process's environment as it is (a kernel the machine set stays set)
+    assert kernels._child_env(None).get("OPENBLAS_CORETYPE") == INHERITED_CORETYPE
+    assert os.environ.get("OPENBLAS_CORETYPE") == INHERITED_CORETYPE
+
+
+def test_default_child_inherits_a_kernel_the_machine_set(monkeypatch):
+    """Some machines set OPENBLAS_CORETYPE for every process: the default child keeps it, as every tinyrl
+    run started there does; asking for a kernel replaces it. (A stand-in dict, not the real environment.)"""
+    stand_in = {"PATH": os.environ.get("PATH", ""), "OPENBLAS_CORETYPE": "Haswell"}
+    monkeypatch.setattr(os, "environ", stand_in)
+    assert kernels._child_env(None)["OPENBLAS_CORETYPE"] == "Haswell"
+    assert kernels._child_env("Sandybridge")["OPENBLAS_CORETYPE"] == "Sandybridge"
+    stand_in.pop("OPENBLAS_CORETYPE")
     assert "OPENBLAS_CORETYPE" not in kernels._child_env(None)
-    assert "OPENBLAS_CORETYPE" not in os.environ
 
 
 def test_no_test_sets_openblas_coretype_in_its_own_process():
@@ -153,7 +166,7 @@ def test_goal_task_bench_waits_for_whole_episodes(capsys):
 
 
 def test_the_child_process_answers_without_the_variable():
-    """The real child protocol (python -m tinyrl.kernels), started without OPENBLAS_CORETYPE: it loads
+    """The real child protocol (python -m tinyrl.kernels), started with no kernel asked for: it loads
     the kernel this process has, and a measuring job returns its update times."""
     from tinyrl.machine import blas_info
 

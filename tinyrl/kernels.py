@@ -5,7 +5,7 @@ OpenBLAS picks its matrix-product kernel once, when it loads, from the CPU, or f
 products: on an AMD EPYC with AVX2, OpenBLAS's Haswell kernel ran the walker's TD3 update in 46 ms and
 its Sandybridge kernel in 24 ms. Since the variable is read at load, another kernel can only be measured
 in a new process started with it; ``compare_kernels`` starts one per kernel that the CPU's flags allow
-(``candidate_kernels``, and the default one, without the variable), taking turns round after round so
+(``candidate_kernels``, and the default one, in this process's environment), taking turns round after round so
 that the machine's load hits them alike, and ``suggest_kernel`` names another kernel only when it was
 clearly faster: ``MARGIN`` faster by the median, and faster in every round.
 
@@ -84,9 +84,10 @@ def suggest_kernel(current: str, rounds: dict[str, list[float]], margin: float =
 
 
 def _child_env(kernel: str | None) -> dict[str, str]:
-    """The environment of a child process: ours, one BLAS thread, and OPENBLAS_CORETYPE = ``kernel``
-    (None: without it, so OpenBLAS picks as it does for every tinyrl run)."""
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+    """The environment of a child process: ours, one BLAS thread, and OPENBLAS_CORETYPE = ``kernel``.
+    None: ours as it is, so OpenBLAS picks as it does for every tinyrl run started from this shell (by the
+    CPU, or by an OPENBLAS_CORETYPE the user or the machine already set: some machines set one)."""
+    env = dict(os.environ)
     env.update(one_thread_environment())
     package_root = str(Path(__file__).resolve().parents[1])           # this tinyrl, not another installed one
     env["PYTHONPATH"] = os.pathsep.join([package_root] + [p for p in [env.get("PYTHONPATH")] if p])
@@ -114,8 +115,8 @@ def compare_kernels(algo: str, env_id: str, agent_overrides: dict | None, kernel
 
     First each kernel asked for is loaded once (``OPENBLAS_CORETYPE`` = it) to see what OpenBLAS makes
     of it: a name this build maps to another kernel (Zen to Haswell, a kernel it was built without to
-    the default) is measured once, under the kernel it loads. -> {"default": the kernel loaded without
-    the variable, "loads": {asked: loaded or an error}, "rounds": {kernel: [median ms per round]},
+    the default) is measured once, under the kernel it loads. -> {"default": the kernel a child loads in
+    this process's environment, "loads": {asked: loaded or an error}, "rounds": {kernel: [median ms per round]},
     "suggestion": ``suggest_kernel``'s answer}."""
     say = progress or (lambda text: None)
     default = run_child(None, {"probe": True})
