@@ -101,7 +101,12 @@ PRESETS.update({
     # 500k (results/attempts/td3-FetchPush-v4-s0-4-workers).
     ("td3", "FetchPush-v4"): {"agent": dict(_PUSH_HER8, noise_sigma=0.2, batch_size=1024, update_every=400,
                                             tau=0.00256), "run": dict(_PUSH_RUN)},
-    ("sac", "FetchPush-v4"): {"agent": dict(_PUSH, alpha_lr=1e-3), "run": dict(_PUSH_RUN)},
+    # SAC: the same eight simulated workers (HER's clipped target, random actions and action penalty are
+    # DDPG's and TD3's; SAC explores by its own entropy). With batch 256 and one gradient step per env step
+    # it learned nothing in 110k steps: α fell from 1 to 4e-4 within 20k steps, the entropy reached
+    # H̄ = −4 and stayed there (results/attempts/sac-FetchPush-v4-s0-scratch).
+    ("sac", "FetchPush-v4"): {"agent": dict(_PUSH, gamma=0.98, tau=0.00128, batch_size=2048, update_every=800,
+                                            gradient_steps=40, alpha_lr=1e-3), "run": dict(_PUSH_RUN)},
 })
 
 
