@@ -219,7 +219,8 @@ figure(fig, "11_walker.png")
 # 1/(1 − γ) steps ahead, 50 with the flat walker's γ = 0.98, while a flight of stairs (5.6–7.5 m,
 # `tinyrl/terrain.py`) takes about 100 steps at this walker's pace.
 #
-# The committed Hardcore runs (`results/attempts/td3-BipedalWalkerHardcore-v3-s0/` and `-s1/`) use the
+# The committed Hardcore runs (`results/td3-BipedalWalkerHardcore-v3/`, seed 0, and
+# `results/attempts/td3-BipedalWalkerHardcore-v3-s1/`) use the
 # flat walker's TD3 preset with γ = 0.99 instead of 0.98, a 1M buffer and 2M steps (`tinyrl/presets.py`):
 # one setting against each problem. Training floors each reward at −10, as the flat walker's preset does
 # since section 4's run, so a fall costs about 50 steps of walking, not 500 (evaluation always counts the
@@ -232,7 +233,7 @@ figure(fig, "11_walker.png")
 # 100–199), and `falls.json` counts the falls at each kind of obstacle per obstacle of that kind reached.
 
 # %%
-HARDCORE = REPO / "results" / "attempts" / "td3-BipedalWalkerHardcore-v3-s0"
+HARDCORE = REPO / "results" / "td3-BipedalWalkerHardcore-v3"
 START_X = TERRAIN_STEP * TERRAIN_STARTPAD / 2      # where gymnasium puts the hull at reset, ≈ 4.67 m
 hc_config = read_config(HARDCORE)
 falls = json.loads((HARDCORE / "falls.json").read_text())

@@ -8,7 +8,7 @@
 # (tinyrl.policy.policy_sha256), so tests/test_results.py can tell that policy from any other.
 # TINYRL: the tinyrl command (default: tinyrl on PATH); PYTHON: a Python that imports tinyrl (default:
 # the python beside that command, i.e. the same virtualenv); OUT: the folder to write (default
-# results/<algo>-<env>); PLOT=0: no curve.png / success.png (a sweep's runs share the sweep's plot).
+# results/<algo>-<env>; the run's own folder: evaluate it in place); PLOT=0: no curve.png / success.png (a sweep's runs share the sweep's plot).
 set -euo pipefail
 run=$1 seed=$2 episodes=${3:-100}
 tinyrl=${TINYRL:-tinyrl}
@@ -34,7 +34,9 @@ record_path.write_text(json.dumps(record, indent=2) + "\n")
 PY
 }
 
-cp "$run"/{config.json,progress.csv,episodes.csv,policy.npz,best_policy.npz} "$out"/
+if [ "$(cd "$run" && pwd -P)" != "$(cd "$out" && pwd -P)" ]; then     # OUT may be the run's own folder
+    cp "$run"/{config.json,progress.csv,episodes.csv,policy.npz,best_policy.npz} "$out"/
+fi
 if [ "${PLOT:-1}" != 0 ]; then
     seed_of_run=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['run']['seed'])" "$run/config.json")
     title="$algo, seed $seed_of_run"

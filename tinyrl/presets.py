@@ -52,6 +52,17 @@ PRESETS: dict[tuple[str, str], dict[str, dict]] = {
         "run": dict(steps=2_000_000, eval_every=20_000, eval_episodes=10, buffer_size=1_000_000),
         "env": dict(reward_min=-10.0),
     },
+    # SAC on Hardcore: the flat walker's SAC preset (below) with the two changes TD3's Hardcore preset makes
+    # against the two problems lesson 11 measures — rewards floored at −10 in training (a fall costs −100)
+    # and γ = 0.99 (stairs take ~100 steps) — plus RL Baselines3 Zoo's Hardcore SAC's τ = 0.01 and 1M buffer
+    # (DLR-RM/rl-baselines3-zoo, hyperparams/sac.yml; its SAC scored 4.4 ± 103.9 after 10M steps, with a
+    # fixed α = 0.005 and no floor). α stays learned, as on flat ground (322.7 there). Not yet run.
+    ("sac", "BipedalWalkerHardcore-v3"): {
+        "agent": dict(hidden=(256, 256), actor_lr=7.3e-4, critic_lr=7.3e-4, alpha_lr=7.3e-4, gamma=0.99,
+                      tau=0.01, batch_size=256, start_steps=10_000),
+        "run": dict(steps=2_000_000, eval_every=20_000, eval_episodes=10, buffer_size=1_000_000),
+        "env": dict(reward_min=-10.0),
+    },
     # SAC follows RL Baselines3 Zoo's tuned SAC for the walker (lr 7.3e-4, γ = 0.98, τ = 0.02, a 300k
     # buffer, 10k random steps; one gradient step per env step) with the same 256-256 networks as TD3.
     ("sac", "BipedalWalker-v3"): {
