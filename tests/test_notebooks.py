@@ -5,7 +5,8 @@ image/png output, the same bytes as the file), and a cell ending in ``quote(...)
 show no ``Out[]`` repeating the source or the path that they return.
 
 Skipped when the notebook tools (the ``notebooks`` extra: jupytext, nbclient, ipykernel) are not
-installed. Time: about 8 s (a kernel start and lessons 2 and 4, seconds each).
+installed, unless TINYRL_REQUIRE_DOCS_TOOLS=1 (CI installs them and sets it: then a missing tool fails).
+Time: about 8 s (a kernel start and lessons 2 and 4, seconds each).
 """
 
 import base64
@@ -13,10 +14,11 @@ import re
 from pathlib import Path
 
 import pytest
+from conftest import need_module
 
-jupytext = pytest.importorskip("jupytext")
-nbclient = pytest.importorskip("nbclient")
-pytest.importorskip("ipykernel")
+jupytext = need_module("jupytext")
+nbclient = need_module("nbclient")
+need_module("ipykernel")
 
 REPO = Path(__file__).resolve().parent.parent
 LESSON_DIR = REPO / "lessons"

@@ -8,7 +8,8 @@ it writes, for every <img>, whether it finished loading and its natural width, i
 ``--dump-dom`` prints. A figure that is missing or not a decodable image has natural width 0.
 
 Skipped when the site's tools (the ``docs`` extra: mkdocs, jupytext, nbclient, ipykernel) or a Chromium
-binary are missing, or when Chromium cannot start under the address-space limit of the process (ulimit -v).
+binary are missing, or when Chromium cannot start under the address-space limit of the process (ulimit -v),
+unless TINYRL_REQUIRE_DOCS_TOOLS=1 (CI installs the tools and sets it: then each of those fails instead).
 Time: about 45 s (the build about 20 s, then 1 to 2 s per page).
 """
 
@@ -22,12 +23,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import need_module, skip_unless_required
 
 for module in ("mkdocs", "jupytext", "nbclient", "ipykernel"):
-    pytest.importorskip(module)
+    need_module(module)
 CHROMIUM = next(filter(None, map(shutil.which, ("chromium", "chromium-browser", "google-chrome"))), None)
 if CHROMIUM is None:
-    pytest.skip("no Chromium binary (Debian: apt-get install chromium)", allow_module_level=True)
+    skip_unless_required("no Chromium binary (Debian: apt-get install chromium)")
 
 REPO = Path(__file__).resolve().parent.parent
 LESSONS = sorted(p.stem for p in (REPO / "lessons").glob("[0-9][0-9]_*.py"))
@@ -65,8 +67,8 @@ def site(tmp_path_factory):
 
         limit = resource.getrlimit(resource.RLIMIT_AS)[0]
         if limit != resource.RLIM_INFINITY:           # Chromium reserves far more address space than it uses
-            pytest.skip(f"Chromium does not start under this process's address-space limit ({limit >> 20} MiB, "
-                        "ulimit -v); run these tests without it")
+            skip_unless_required(f"Chromium does not start under this process's address-space limit "
+                                 f"({limit >> 20} MiB, ulimit -v); run these tests without it")
         pytest.fail("Chromium printed no page for a one-line data: URL")
     subprocess.run([sys.executable, str(REPO / "docs" / "build.py"), "--lessons", ",".join(RUN),
                     "--out", str(root / "site"), "--cache", str(root / "notebooks")], cwd=REPO, check=True)
