@@ -260,3 +260,18 @@ def test_a_png_strip_of_a_long_recording_holds_few_frames_evenly_spaced(monkeypa
     assert position[0] + 1 == 5 * 201 and 4 * rec.STRIP_FRAMES <= len(kept) < 16 * rec.STRIP_FRAMES, kept
     assert kept[0] == 0 and len(set(np.diff(kept).tolist())) == 1, f"kept frames not evenly spaced: {kept}"
     assert kept[-1] > 5 * 201 - 2 * (kept[1] - kept[0]), "the strip does not reach the end of the recording"
+
+
+@pytest.mark.parametrize("key, flag", [("seed", "--seed"), ("env", "--env"), ("algo", "ALGO")])
+def test_run_set_of_what_the_command_chooses_is_one_line_and_makes_nothing(tmp_path, capsys, key, flag):
+    """--run-set seed=5 was once replaced by --seed's default in silence: a run of seed 0."""
+    out = tmp_path / "run"
+    line = _one_line_error(capsys, ["train", "td3", "--env", "Pendulum-v1", "--run-set", f"{key}=5", "--out", out,
+                                    "--no-progress"])
+    assert f"--run-set {key}" in line and flag in line, line
+    assert not out.exists()
+
+
+def test_bench_buffer_setting_is_one_line_naming_no_flag_bench_lacks(capsys):
+    line = _one_line_error(capsys, ["bench", "td3", "--env", "Pendulum-v1", "--set", "buffer_size=1000", "--quick"])
+    assert "--set buffer_size" in line and "--run-set" not in line and "drop it" in line, line

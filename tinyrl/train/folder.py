@@ -26,7 +26,7 @@ from ..errors import TinyRLError
 from ..machine import fingerprint
 from ..presets import PRESETS, preset
 from ..transfer import init_from_agent
-from .config import BUFFER_SETTINGS, RunConfig, build, refuse_buffer_settings, refuse_env_settings
+from .config import BUFFER_SETTINGS, SET_BY_CALLER, RunConfig, build, refuse_buffer_settings, refuse_env_settings
 from .fit import fit_to_length
 from .logs import note
 
@@ -89,6 +89,11 @@ def run_settings(algo: str, env: EnvSpec | str, seed: int = 0, use_preset: bool 
     RunConfig, the agent settings, the preset applied: {"agent", "run", "env"}). The agent settings are
     checked when the agent is built (``build``)."""
     refuse_env_settings(run_overrides or {})
+    for key in SET_BY_CALLER:                    # chosen by the command itself: silently replaced otherwise
+        if key in (run_overrides or {}):
+            flag = {"algo": "ALGO", "env": "--env", "seed": "--seed"}[key]
+            raise TinyRLError(f"--run-set {key}: the run's {key} is given by {flag} (the {key} argument in Python), "
+                              "not as a run setting")
     if "id" in (env_overrides or {}):
         raise TinyRLError("the environment id is the run's --env (env in Python), not an --env-set field")
     try:
