@@ -496,3 +496,15 @@ def test_a_grid_point_whose_warm_up_cannot_fit_is_refused_before_any_folder(tmp_
     lines = [line for line in err.splitlines() if line.strip()]
     assert code == 2 and len(lines) == 1 and "start_steps=100" in lines[0] and "scaled" not in err, err
     assert not out.exists()
+
+
+def test_grid_check_of_a_pixel_sweep_uses_the_pixel_preset():
+    """The run folders get the pixel preset (batch 128 for TD3 on Pendulum-v1 from pixels); the grid check
+    once used the state preset's batch of 256, and refused a 200-transition buffer the runs could use."""
+    from tinyrl.errors import TinyRLError
+    from tinyrl.sweep.grid import check_grid_points
+
+    setting = {"name": "default", "agent": {}, "run": {"buffer_size": 200}, "env": {"pixels": True}}
+    check_grid_points("td3", "Pendulum-v1", [setting], seed=0, use_preset=True)
+    with pytest.raises(TinyRLError, match="batch_size = 256"):
+        check_grid_points("td3", "Pendulum-v1", [{**setting, "env": {}}], seed=0, use_preset=True)

@@ -156,8 +156,9 @@ def check_grid_points(algo: str, env_id: str, settings: list[dict], seed: int, u
     only building tells (the environment, the memory a buffer takes, an init_from run that does not fit)
     is checked as the run folders are made (``tinyrl.sweep.folder.create_sweep``)."""
     config_cls = AGENTS[algo][1]
-    p = preset(algo, env_id) if use_preset else {"agent": {}, "run": {}, "env": {}}
     for s in settings:
+        pixels = bool(s.get("env", {}).get("pixels", False))   # from pixels: the pixel preset too, as new_run does
+        p = preset(algo, env_id, pixels) if use_preset else {"agent": {}, "run": {}, "env": {}}
         try:
             cfg = config_cls.from_dict({**p["agent"], **s["agent"]})
             spec = EnvSpec(env_id).replace(**{**p["env"], **s.get("env", {})})
