@@ -178,3 +178,14 @@ def test_pixels_true_takes_the_pixel_preset_over_the_state_one():
     mine, _ = plan_run("td3", "Pendulum-v1", env_overrides={"pixels": True, "frame_size": 48},
                        agent_overrides={"batch_size": 64})
     assert mine["run"]["env"]["frame_size"] == 48 and mine["agent"]["batch_size"] == 64      # yours win
+
+
+def test_shifting_without_a_generator_is_an_error_not_an_unseeded_draw():
+    enc = PixelEncoder(OBS, channels=3, layers=2, features=4, shift=1, rng=np.random.default_rng(3), dtype=F64)
+    x = np.random.default_rng(4).uniform(0, 1, (2, *OBS))
+    with pytest.raises(ValueError, match="shift_rng"):
+        enc.encode(x, x)
+    enc.shift_rng = np.random.default_rng(5)
+    first = enc.encode(x, x)[0]
+    enc.shift_rng = np.random.default_rng(5)
+    assert np.array_equal(enc.encode(x, x)[0], first)            # the same generator, the same shifts
