@@ -6,8 +6,8 @@ gradient, h = f_ξ(s) with one, both critics' losses back-propagated into the cr
 Adam steps of each, the delayed actor step on h detached, Polyak averages. From the same weights, on
 the same minibatches, shifts and smoothing noise, after UPDATES updates every parameter of every
 network (encoder and targets included), every Adam moment and the reported losses must agree to
-RTOL. So the benchmark's two sides do the same work, and tinyrl's hand-written pixel update is the one
-autograd computes.
+RTOL = 1e-10 (tests/test_torch_twin.py's tolerances and its assert_same). So the benchmark's two sides do
+the same work, and tinyrl's hand-written pixel update is the one autograd computes.
 
 The last test breaks tinyrl on purpose (the actor's gradient also trains the encoder, the mistake
 DrQ-v2 and SAC-AE avoid) and checks that the comparison fails.
@@ -24,6 +24,7 @@ torch = pytest.importorskip("torch", reason="PyTorch is not installed: this test
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from _torch_pixel import PixelTD3Twin, as_tinyrl  # noqa: E402  (the benchmark's twin, after the skip)
+from test_torch_twin import assert_same  # noqa: E402  (the state twin's comparison, the same float64 tolerances)
 
 from tinyrl.agents import TD3, TD3Config  # noqa: E402
 from tinyrl.buffers import Batch  # noqa: E402
@@ -31,7 +32,6 @@ from tinyrl.encoder import make_encoder  # noqa: E402
 
 OBS_SHAPE, ACT, N = (13, 13, 3), 2, 8          # 13×13, 3 stacked grayscale frames
 UPDATES = 4                                     # the actor and targets step twice (policy delay 2)
-RTOL, ATOL = 1e-10, 1e-13                       # float64; measured differences are about 1e-14 relative
 NETS = ("actor", "critic1", "critic2", "actor_target", "critic1_target", "critic2_target")
 
 
@@ -49,16 +49,6 @@ def batches(seed: int) -> list[Batch]:
     return [Batch(rng.uniform(0, 1, (N, *OBS_SHAPE)), rng.uniform(-0.9, 0.9, (N, ACT)), rng.standard_normal((N, 1)),
                   rng.uniform(0, 1, (N, *OBS_SHAPE)), (rng.random((N, 1)) < 0.25).astype(np.float64))
             for _ in range(UPDATES)]
-
-
-def assert_same(name: str, ours, theirs) -> None:
-    ours, theirs = np.asarray(ours, np.float64), np.asarray(theirs, np.float64)
-    assert ours.shape == theirs.shape, f"{name}: tinyrl shape {ours.shape}, torch shape {theirs.shape}"
-    excess = np.abs(ours - theirs) - (ATOL + RTOL * np.abs(theirs))
-    if np.any(excess > 0):
-        i = np.unravel_index(int(np.argmax(excess)), ours.shape) if ours.ndim else ()
-        raise AssertionError(f"{name} differs at {tuple(int(k) for k in i)}: tinyrl {ours[i]!r}, torch {theirs[i]!r} "
-                             f"(|difference| {abs(ours[i] - theirs[i]):.3e} > {ATOL:.0e} + {RTOL:.0e} · |torch|)")
 
 
 def run_both(agent: TD3) -> tuple[TD3, PixelTD3Twin]:
