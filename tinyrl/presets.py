@@ -109,13 +109,15 @@ PRESETS.update({
                                              init="pytorch", critic_weight_decay=0.0), "run": dict(_PUSH_RUN)},
     # TD3: the same HER settings with four workers simulated (400 env steps, then 40 gradient steps on a
     # minibatch of 1,024; its targets move every second gradient step, so τ = 1 − 0.95^(1/20)): 0.86 at
-    # 500k (results/attempts/td3-FetchPush-v4-s0-4-workers).
+    # 500k, short of 0.9: this preset does not reach it (results/attempts/td3-FetchPush-v4-s0-4-workers).
     ("td3", "FetchPush-v4"): {"agent": dict(_PUSH_HER8, noise_sigma=0.2, batch_size=1024, update_every=400,
                                             tau=0.00256), "run": dict(_PUSH_RUN)},
     # SAC: the same eight simulated workers (HER's clipped target, random actions and action penalty are
     # DDPG's and TD3's; SAC explores by its own entropy). With batch 256 and one gradient step per env step
     # it learned nothing in 110k steps: α fell from 1 to 4e-4 within 20k steps, the entropy reached
-    # H̄ = −4 and stayed there (results/attempts/sac-FetchPush-v4-s0-scratch).
+    # H̄ = −4 and stayed there (results/attempts/sac-FetchPush-v4-s0-scratch). With 20× fewer α steps
+    # here, α falls over 200k steps (1 → 0.007), the policy explores nearly uniformly until then, and
+    # pushes: 0.90 on 100 fresh episodes at 280k, 0.94 at 314k (results/sac-FetchPush-v4).
     ("sac", "FetchPush-v4"): {"agent": dict(_PUSH, gamma=0.98, tau=0.00128, batch_size=2048, update_every=800,
                                             gradient_steps=40, alpha_lr=1e-3), "run": dict(_PUSH_RUN)},
 })
