@@ -1,7 +1,8 @@
 # %% [markdown]
 # # Lesson 7 — DDPG on Pendulum, with the pseudocode running
 #
-#     python lessons/07_ddpg_on_pendulum.py            (about 15 seconds; --full: the 20k-step preset, ~3 min)
+#     python lessons/07_ddpg_on_pendulum.py            (about 15 seconds, one seed; --full: the 20k-step preset,
+#                                                      seeds 0, 1, 2)
 #
 # Everything so far comes together: an actor and a critic (lessons 1–3, 6), exploration noise
 # (lesson 4), a replay buffer and Bellman targets with a target network (lesson 5). DDPG (Lillicrap
@@ -26,7 +27,20 @@ import sys
 
 import numpy as np
 
-from lessonkit import FULL, SEED, Checks, exercise, figure, pyplot, quote_between, reference, reveal, try_exercise
+from lessonkit import (
+    FULL,
+    SEED,
+    SEEDS,
+    SEEDS_NOTE,
+    Checks,
+    exercise,
+    figure,
+    pyplot,
+    quote_between,
+    reference,
+    reveal,
+    try_exercise,
+)
 from tinyrl.agents import ddpg as ddpg_module
 from tinyrl.agents.ddpg import DDPG, DDPGConfig
 from tinyrl.envs import EnvRunner, make_env
@@ -149,6 +163,10 @@ reveal(7, "no termination")
 # *believes* — Q(s₀, μ(s₀)) at each episode's first state — with what the policy *earns* from there:
 # the discounted return G = Σ γᵏ rₖ, followed for 400 steps (γ⁴⁰⁰ ≈ 3·10⁻⁴, so nothing is lost
 # by stopping there).
+#
+# A claim that DDPG learns rests on a training run, and one run is one draw. Quick mode trains one
+# seed; `--full` trains three (`SEEDS`: 0, 1, 2), and every claim below must hold in each of them (each
+# check prints every seed's number).
 
 # %%
 GAMMA = 0.98
@@ -158,10 +176,6 @@ cfg = DDPGConfig(**settings, actor_lr=1e-3, critic_lr=1e-3, critic_weight_decay=
 STEPS = 20_000 if FULL else 10_000
 env, eval_env = make_env("Pendulum-v1"), make_env("Pendulum-v1")
 long_env = make_env("Pendulum-v1", max_episode_steps=400)
-agent = DDPG(3, 1, cfg, seed=SEED)
-runner = EnvRunner(env, seed=SEED)
-policy = agent_policy(agent, env)
-
 
 def belief_and_truth(agent, policy, n=10, seed=100):
     """Q(s₀, μ(s₀)) and the discounted return of the greedy policy from s₀, for n seeded start states."""
@@ -182,60 +196,77 @@ tuned = {k: v for k, v in preset("ddpg", "Pendulum-v1")["agent"].items() if FULL
 checks("these are tinyrl/presets.py's Pendulum settings for DDPG"
        + ("" if FULL else ", but for the network and batch size"),
        all(getattr(cfg, k) == v for k, v in tuned.items()))
-before = evaluate(policy, eval_env, episodes=10, seed=100).returns.mean()
-print(f"untrained greedy policy: {before:8.1f}")
-checks("the untrained policy scores −1,000 or worse", before <= -1000, f"{before:.1f}")
-log = []
-for step in range(1, STEPS + 1):
-    metrics = agent.train_step(runner)                 # lines [5]-[14], once
-    if step % 2000 == 0:
-        greedy = evaluate(policy, eval_env, episodes=10, seed=100).returns.mean()
-        q, g = belief_and_truth(agent, policy)
-        log.append((step, greedy, q.mean(), g.mean()))
-        print(f"step {step:6d}  greedy return {greedy:8.1f}   Q(s₀, μ(s₀)) {q.mean():8.1f}   "
-              f"discounted return G {g.mean():8.1f}   critic loss {metrics['critic_loss']:.3f}")
+before, logs, finished = {}, {}, {}              # per seed: untrained return, evaluations, training episodes
+for seed in SEEDS:                               # (SEED,) in quick mode; SEED, SEED + 1, SEED + 2 with --full
+    agent = DDPG(3, 1, cfg, seed=seed)
+    runner = EnvRunner(env, seed=seed)
+    policy = agent_policy(agent, env)
+    before[seed] = evaluate(policy, eval_env, episodes=10, seed=100).returns.mean()
+    print(f"seed {seed}: untrained greedy policy: {before[seed]:8.1f}")
+    logs[seed] = []
+    for step in range(1, STEPS + 1):
+        metrics = agent.train_step(runner)             # lines [5]-[14], once
+        if step % 2000 == 0:
+            greedy = evaluate(policy, eval_env, episodes=10, seed=100).returns.mean()
+            q, g = belief_and_truth(agent, policy)
+            logs[seed].append((step, greedy, q.mean(), g.mean()))
+            print(f"seed {seed}, step {step:6d}  greedy return {greedy:8.1f}   Q(s₀, μ(s₀)) {q.mean():8.1f}   "
+                  f"discounted return G {g.mean():8.1f}   critic loss {metrics['critic_loss']:.3f}")
+    finished[seed] = runner.finished
+checks(f"the untrained policy scores −1,000 or worse in every seed ({SEEDS_NOTE})",
+       all(b <= -1000 for b in before.values()), ", ".join(f"seed {s}: {b:.1f}" for s, b in before.items()))
 # DDPG's greedy policy wobbles: one evaluation can lose an episode's swing-up that the one before had
 # (over seeds 0–9, the last of these five evaluations was −166 to −176 in nine, and −423 for seed 6,
 # after −167 at 8,000 steps). So the claim is about the best evaluation, as `best_policy.npz` keeps it.
-best = max(range(len(log)), key=lambda k: log[k][1])
-after = log[best][1]
-print(f"best evaluation at step {log[best][0]:,}: {after:.1f}; the last: {log[-1][1]:.1f}")
-checks("DDPG learns to swing up and balance: its best greedy return above −250", after > -250, f"{after:.1f}")
-checks("and beats its untrained self by more than 800", after > before + 800, f"{before:.1f} -> {after:.1f}")
+best = {seed: max(rows, key=lambda row: row[1]) for seed, rows in logs.items()}   # (step, greedy, Q, G)
+for seed, rows in logs.items():
+    print(f"seed {seed}: best evaluation at step {best[seed][0]:,}: {best[seed][1]:.1f}; the last: {rows[-1][1]:.1f}")
+checks(f"DDPG learns to swing up and balance in every seed: its best greedy return above −250 ({SEEDS_NOTE})",
+       all(row[1] > -250 for row in best.values()), ", ".join(f"seed {s}: {row[1]:.1f}" for s, row in best.items()))
+checks("and beats its untrained self by more than 800 in every seed",
+       all(best[seed][1] > before[seed] + 800 for seed in SEEDS),
+       ", ".join(f"seed {s}: {before[s]:.1f} -> {best[s][1]:.1f}" for s in SEEDS))
+log = logs[SEED]                                 # the first seed's run, for the pictures
 
 # %% [markdown]
 # The critic starts near 0 — far above the truth, since every reward is negative — and its estimate
 # falls as bootstrapping carries the costs back from later states. Check that it has arrived:
 
 # %%
-bias = [q - g for _, _, q, g in log]
-print("Q − G at each evaluation: " + ", ".join(f"{b:+.1f}" for b in bias))
+bias = {seed: [q - g for _, _, q, g in rows] for seed, rows in logs.items()}
+for seed in SEEDS:
+    print(f"seed {seed}: Q − G at each evaluation: " + ", ".join(f"{b:+.1f}" for b in bias[seed]))
 # The critic judges the policy of the moment and lags it: when an evaluation dips (the policy has just
 # lost a swing-up), G drops at once and Q follows later. So the critic is judged at the last
 # evaluation where the policy swings up (greedy return above −250). Over seeds 0–9, and seed 0 with
 # NumPy's SIMD held to its baseline (whose last evaluation dipped to −520), the gap there was 0.7 % to
 # 7.3 % of G and under 3 % of its first value.
-good = max(k for k in range(len(log)) if log[k][1] > -250)
-print(f"the last evaluation where the policy swings up: step {log[good][0]:,}")
-checks("Q falls towards the discounted return: the gap shrinks to under a tenth of its first value",
-       abs(bias[good]) < abs(bias[0]) / 10, f"{bias[0]:+.1f} -> {bias[good]:+.1f}")
-checks("there, Q(s₀, μ(s₀)) is within 15 % of the return the policy really earns",
-       abs(bias[good]) < 0.15 * abs(log[good][3]),
-       f"step {log[good][0]:,}: Q {log[good][2]:.1f} vs G {log[good][3]:.1f}")
+good = {seed: max(k for k in range(len(rows)) if rows[k][1] > -250) for seed, rows in logs.items()}
+for seed in SEEDS:
+    print(f"seed {seed}: the last evaluation where the policy swings up: step {logs[seed][good[seed]][0]:,}")
+checks("Q falls towards the discounted return in every seed: the gap shrinks to under a tenth of its first value "
+       f"({SEEDS_NOTE})", all(abs(bias[s][good[s]]) < abs(bias[s][0]) / 10 for s in SEEDS),
+       ", ".join(f"seed {s}: {bias[s][0]:+.1f} -> {bias[s][good[s]]:+.1f}" for s in SEEDS))
+checks("there, Q(s₀, μ(s₀)) is within 15 % of the return the policy really earns, in every seed",
+       all(abs(bias[s][good[s]]) < 0.15 * abs(logs[s][good[s]][3]) for s in SEEDS),
+       ", ".join(f"seed {s}, step {logs[s][good[s]][0]:,}: Q {logs[s][good[s]][2]:.1f} vs G {logs[s][good[s]][3]:.1f}"
+                 for s in SEEDS))
 
 # %% [markdown]
 # ## 4. The pictures
+#
+# The first seed's run (with `--full`, the other two seeds' numbers are in the checks above).
 
 # %%
 plt = pyplot()
 fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4))
-ends = np.cumsum([length for _, length, _ in runner.finished])
-ax1.plot(ends, [ret for ret, *_ in runner.finished], ".", ms=4, alpha=0.6, label="training episodes (with noise)")
+ends = np.cumsum([length for _, length, _ in finished[SEED]])
+ax1.plot(ends, [ret for ret, *_ in finished[SEED]], ".", ms=4, alpha=0.6, label="training episodes (with noise)")
 ax1.plot([s for s, *_ in log], [r for _, r, *_ in log], "o-", lw=2, label="greedy evaluation, 10 episodes")
 ax1.axvline(cfg.start_steps, color="grey", lw=0.8, ls=":")
 ax1.set_xlabel("environment steps")
 ax1.set_ylabel("episode return")
-ax1.set_title("DDPG on Pendulum-v1", fontsize=9)
+ax1.set_title(f"DDPG on Pendulum-v1, seed {SEED}", fontsize=9)
 ax1.legend(fontsize=8)
 ax1.grid(alpha=0.3)
 ax2.plot([s for s, *_ in log], [q for *_, q, _ in log], "o-", label="critic's belief Q(s₀, μ(s₀))")
@@ -252,8 +283,9 @@ figure(fig, "07_ddpg_pendulum.png")
 # ## 5. What went wrong?
 #
 # Here is a DDPG with a silent bug: it runs without an error, its critic loss looks ordinary, and it
-# uses the same settings and seed as the run above. Train it for 8,000 steps and measure it exactly as
-# above (`MysteryDDPG`'s few lines hold the bug; diagnose it from the numbers and the figure first).
+# uses the same settings and seed(s) as the runs above. Train it for 8,000 steps and measure it exactly as
+# above (`MysteryDDPG`'s few lines hold the bug; diagnose it from the numbers and the figure, which shows
+# the first seed, first).
 
 # %%
 class MysteryDDPG(DDPG):
@@ -278,18 +310,21 @@ class MysteryDDPG(DDPG):
 
 
 MYSTERY_STEPS = 8_000
-mystery = MysteryDDPG(3, 1, cfg, seed=SEED)
-mystery_runner = EnvRunner(make_env("Pendulum-v1"), seed=SEED)
-mystery_policy = agent_policy(mystery, env)
-mystery_log = []
-for step in range(1, MYSTERY_STEPS + 1):
-    metrics = mystery.train_step(mystery_runner)
-    if step % 2000 == 0:
-        greedy = evaluate(mystery_policy, eval_env, episodes=10, seed=100).returns.mean()
-        q, g = belief_and_truth(mystery, mystery_policy)
-        mystery_log.append((step, greedy, q.mean(), g.mean()))
-        print(f"mystery, step {step:5d}  greedy return {greedy:8.1f}   Q(s₀, μ(s₀)) {q.mean():8.1f}   "
-              f"discounted return G {g.mean():8.1f}   critic loss {metrics['critic_loss']:.3f}")
+mystery_logs = {}
+for seed in SEEDS:
+    mystery = MysteryDDPG(3, 1, cfg, seed=seed)
+    mystery_runner = EnvRunner(make_env("Pendulum-v1"), seed=seed)
+    mystery_policy = agent_policy(mystery, env)
+    mystery_logs[seed] = []
+    for step in range(1, MYSTERY_STEPS + 1):
+        metrics = mystery.train_step(mystery_runner)
+        if step % 2000 == 0:
+            greedy = evaluate(mystery_policy, eval_env, episodes=10, seed=100).returns.mean()
+            q, g = belief_and_truth(mystery, mystery_policy)
+            mystery_logs[seed].append((step, greedy, q.mean(), g.mean()))
+            print(f"mystery, seed {seed}, step {step:5d}  greedy return {greedy:8.1f}   Q(s₀, μ(s₀)) {q.mean():8.1f}   "
+                  f"discounted return G {g.mean():8.1f}   critic loss {metrics['critic_loss']:.3f}")
+mystery_log = mystery_logs[SEED]
 
 fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 3.8))
 for rows, name, colour in ((log, "DDPG (section 3)", "tab:blue"), (mystery_log, "the mystery DDPG", "tab:red")):
@@ -316,12 +351,12 @@ figure(fig, "07_what_went_wrong.png")
 
 # %%
 reveal(7, "what went wrong")
-at = {s: q - g for s, _, q, g in log}
-mystery_gap = mystery_log[-1][2] - mystery_log[-1][3]
-checks(f"the mystery critic is measurably worse as the answer says: at step {MYSTERY_STEPS:,} its Q − G is "
-       "over 100 and over 3× the correct DDPG's at the same step",
-       mystery_gap > 100 and mystery_gap > 3 * abs(at[MYSTERY_STEPS]),
-       f"{mystery_gap:+.1f} against {at[MYSTERY_STEPS]:+.1f}")
+healthy_gap = {seed: next(q - g for step, _, q, g in logs[seed] if step == MYSTERY_STEPS) for seed in SEEDS}
+mystery_gap = {seed: rows[-1][2] - rows[-1][3] for seed, rows in mystery_logs.items()}
+checks(f"the mystery critic is measurably worse as the answer says, in every seed: at step {MYSTERY_STEPS:,} its "
+       f"Q − G is over 100 and over 3× the correct DDPG's at the same step ({SEEDS_NOTE})",
+       all(mystery_gap[s] > 100 and mystery_gap[s] > 3 * abs(healthy_gap[s]) for s in SEEDS),
+       ", ".join(f"seed {s}: {mystery_gap[s]:+.1f} against {healthy_gap[s]:+.1f}" for s in SEEDS))
 
 # %% [markdown]
 # ## Exercise: the soft target update, line [14]

@@ -1,7 +1,8 @@
 # %% [markdown]
 # # Lesson 8 — TD3's three tricks, and the overestimation they fix
 #
-#     python lessons/08_td3_three_tricks.py            (about 90 seconds; --full: 256-256 networks, 60k steps)
+#     python lessons/08_td3_three_tricks.py            (about 90 seconds, one seed; --full: 256-256 networks,
+#                                                      60k steps, seeds 0, 1, 2)
 #
 # Fujimoto, van Hoof & Meger (2018), "Addressing Function Approximation Error in Actor-Critic
 # Methods", arXiv:1802.09477, noticed that DDPG's critic *overestimates*: the actor climbs the critic
@@ -27,7 +28,7 @@ import inspect
 
 import numpy as np
 
-from lessonkit import FULL, SEED, Checks, exercise, figure, pyplot, reference, reveal, try_exercise
+from lessonkit import FULL, SEED, SEEDS, SEEDS_NOTE, Checks, exercise, figure, pyplot, reference, reveal, try_exercise
 from tinyrl.agents import td3 as td3_module
 from tinyrl.agents.ddpg import DDPG, DDPGConfig
 from tinyrl.agents.td3 import TD3, TD3Config
@@ -70,6 +71,11 @@ checks("the diff adds the delay: the actor and targets update only every policy_
 # states for both agents. From each state we read the agent's estimate Q(s, π(s)) (for TD3, its
 # first critic, the one its actor climbs), and we measure the truth: we put the pendulum in that
 # state and follow the agent's own greedy policy for 300 steps, summing γᵏ rₖ (γ³⁰⁰ ≈ 0.002).
+#
+# One training run is one draw: another seed (or another CPU) can tell a different story for a while
+# (in quick mode's seed 0, TD3's bias is above DDPG's until 16,000 steps). So `--full` trains the pair from
+# three seeds (`SEEDS`: 0, 1, 2) and each claim below is stated over them; quick mode trains one seed,
+# and its checks say so.
 
 # %%
 GAMMA = 0.98
@@ -77,9 +83,6 @@ STEPS = 60_000 if FULL else 30_000
 net = dict(hidden=(256, 256), batch_size=256) if FULL else dict(hidden=(64, 64), batch_size=128)
 shared = dict(net, actor_lr=1e-3, critic_lr=1e-3, gamma=GAMMA, tau=0.005, start_steps=1000, noise="gaussian",
               noise_sigma=0.1, critic_action_layer=0, init="pytorch")
-agents = {"DDPG": DDPG(3, 1, DDPGConfig(**shared, critic_weight_decay=0.0), seed=SEED),
-          "TD3": TD3(3, 1, TD3Config(**shared), seed=SEED)}
-runners = {name: EnvRunner(make_env("Pendulum-v1"), seed=SEED) for name in agents}
 rollout_envs = [make_env("Pendulum-v1", max_episode_steps=300) for _ in range(20)]
 scaler = ActionScaler(rollout_envs[0].action_space.low, rollout_envs[0].action_space.high)
 
@@ -105,37 +108,65 @@ def estimate_and_truth(agent, states):
     return estimate, truth
 
 
-log = {name: [] for name in agents}
-for step in range(1, STEPS + 1):
-    for name, agent in agents.items():
-        agent.train_step(runners[name])
-    if step % 2000 == 0:
-        pick = np.random.default_rng(step)
-        states = np.concatenate([a.buffer.obs[pick.integers(0, len(a.buffer), 10)] for a in agents.values()])
-        line = f"step {step:6d}"
+def train_both(seed):
+    """DDPG and TD3 trained side by side from one seed, measured every 2,000 steps on the same states
+    -> (the two agents, {name: [(step, mean estimate, mean truth), ...]})."""
+    agents = {"DDPG": DDPG(3, 1, DDPGConfig(**shared, critic_weight_decay=0.0), seed=seed),
+              "TD3": TD3(3, 1, TD3Config(**shared), seed=seed)}
+    runners = {name: EnvRunner(make_env("Pendulum-v1"), seed=seed) for name in agents}
+    log = {name: [] for name in agents}
+    for step in range(1, STEPS + 1):
         for name, agent in agents.items():
-            estimate, truth = estimate_and_truth(agent, states)
-            log[name].append((step, estimate.mean(), truth.mean()))
-            line += (f"   {name}: estimate {estimate.mean():7.1f}, true {truth.mean():7.1f}, "
-                     f"bias {estimate.mean() - truth.mean():+6.1f}")
-        print(line)
+            agent.train_step(runners[name])
+        if step % 2000 == 0:
+            pick = np.random.default_rng(step)
+            states = np.concatenate([a.buffer.obs[pick.integers(0, len(a.buffer), 10)] for a in agents.values()])
+            line = f"seed {seed}, step {step:6d}"
+            for name, agent in agents.items():
+                estimate, truth = estimate_and_truth(agent, states)
+                log[name].append((step, estimate.mean(), truth.mean()))
+                line += (f"   {name}: estimate {estimate.mean():7.1f}, true {truth.mean():7.1f}, "
+                         f"bias {estimate.mean() - truth.mean():+6.1f}")
+            print(line)
+    return agents, log
+
+
+eval_env = make_env("Pendulum-v1")
+logs, final, td3_counters = {}, {}, {}           # per seed: the log, the greedy returns, TD3's counters
+for seed in SEEDS:                               # (SEED,) in quick mode; SEED, SEED + 1, SEED + 2 with --full
+    agents, logs[seed] = train_both(seed)
+    final[seed] = {name: evaluate(agent_policy(agent, eval_env), eval_env, episodes=10, seed=100).returns.mean()
+                   for name, agent in agents.items()}
+    td3_counters[seed] = agents["TD3"].counters
+log = logs[SEED]                                 # the first seed's run, for the "what went wrong?" comparison
 
 # %% [markdown]
 # Both estimates start far above the truth: the critics start near 0 and every reward is negative, so
 # early on they are too optimistic and fall as bootstrapping brings the costs in (lesson 7). What
-# matters is where they settle. Over the last quarter of training:
+# matters is where they settle: the mean bias over the last quarter of training. Early on the order
+# can go either way (seed 0's TD3 sits above DDPG until 16,000 steps), so the claims are about the
+# settled bias: DDPG's above TD3's in every seed, and the signs (DDPG over the truth, TD3 under it) on
+# the mean over the seeds.
 
 # %%
-def settled_bias(name):
-    rows = log[name][-max(2, len(log[name]) // 4):]
+def settled_bias(rows):
+    """The mean of estimate − truth over the last quarter of a run's evaluations (at least two)."""
+    rows = rows[-max(2, len(rows) // 4):]
     return float(np.mean([estimate - truth for _, estimate, truth in rows]))
 
 
-bias = {name: settled_bias(name) for name in agents}
-print(f"settled bias: DDPG {bias['DDPG']:+.1f}, TD3 {bias['TD3']:+.1f}")
-checks("DDPG's critic settles above the true return: it overestimates", bias["DDPG"] > 0, f"{bias['DDPG']:+.1f}")
-checks("TD3's critic settles below it: clipped double Q errs on the side of caution", bias["TD3"] < 0,
-       f"{bias['TD3']:+.1f}")
+bias = {seed: {name: settled_bias(logs[seed][name]) for name in ("DDPG", "TD3")} for seed in SEEDS}
+for seed in SEEDS:
+    print(f"seed {seed}: settled bias: DDPG {bias[seed]['DDPG']:+.1f}, TD3 {bias[seed]['TD3']:+.1f}")
+mean_bias = {name: float(np.mean([bias[seed][name] for seed in SEEDS])) for name in ("DDPG", "TD3")}
+print(f"mean over {len(SEEDS)} seed(s): DDPG {mean_bias['DDPG']:+.1f}, TD3 {mean_bias['TD3']:+.1f}")
+checks(f"in every seed DDPG's critic settles above TD3's ({SEEDS_NOTE})",
+       all(bias[seed]["DDPG"] > bias[seed]["TD3"] for seed in SEEDS),
+       "; ".join(f"seed {seed}: DDPG {bias[seed]['DDPG']:+.1f}, TD3 {bias[seed]['TD3']:+.1f}" for seed in SEEDS))
+checks(f"on the mean over the seeds, DDPG's critic settles above the true return: it overestimates ({SEEDS_NOTE})",
+       mean_bias["DDPG"] > 0, f"{mean_bias['DDPG']:+.1f}")
+checks("on the mean over the seeds, TD3's critic settles below it: clipped double Q errs on the side of caution "
+       f"({SEEDS_NOTE})", mean_bias["TD3"] < 0, f"{mean_bias['TD3']:+.1f}")
 
 # %% [markdown]
 # **Question (is underestimation harmless).** TD3's estimate settles *below* the truth. Is an
@@ -144,31 +175,41 @@ checks("TD3's critic settles below it: clipped double Q errs on the side of caut
 # %%
 reveal(8, "is underestimation harmless")
 
-eval_env = make_env("Pendulum-v1")
-final = {name: evaluate(agent_policy(agent, eval_env), eval_env, episodes=10, seed=100).returns.mean()
-         for name, agent in agents.items()}
-print("greedy return over 10 episodes: " + ", ".join(f"{name} {value:.1f}" for name, value in final.items()))
-checks("both agents learned to swing up and balance (greedy return above −250)", min(final.values()) > -250,
-       ", ".join(f"{k} {v:.1f}" for k, v in final.items()))
-td3 = agents["TD3"].counters
-print(f"TD3 counters: {td3}")
+returns = "; ".join(f"seed {seed}: " + ", ".join(f"{name} {value:.1f}" for name, value in final[seed].items())
+                    for seed in SEEDS)
+print(f"greedy return over 10 episodes: {returns}")
+checks(f"both agents learned to swing up and balance in every seed (greedy return above −250; {SEEDS_NOTE})",
+       all(min(final[seed].values()) > -250 for seed in SEEDS), returns)
+for seed in SEEDS:
+    print(f"seed {seed}: TD3 counters: {td3_counters[seed]}")
 checks("TD3 updated its actor once per two critic updates (the delay d = 2)",
-       td3["critic_updates"] // 2 == td3["actor_updates"])
+       all(c["critic_updates"] // 2 == c["actor_updates"] for c in td3_counters.values()))
 
 # %% [markdown]
 # ## 3. The picture — the paper's Figure 1, on Pendulum
+#
+# With `--full`, each line is the mean over the three seeds and the shaded band spans their minimum to
+# maximum at each evaluation; quick mode draws its one seed.
 
 # %%
 plt = pyplot()
 fig, (ax, ax_bias) = plt.subplots(1, 2, figsize=(13, 4.2))
+steps_axis = [step for step, *_ in log["DDPG"]]
 for name, colour in (("DDPG", "tab:red"), ("TD3", "tab:blue")):
-    steps_axis = [s for s, *_ in log[name]]
-    ax.plot(steps_axis, [e for _, e, _ in log[name]], "-o", ms=3, color=colour, label=f"{name}: estimate Q(s, π(s))")
-    ax.plot(steps_axis, [t for *_, t in log[name]], "--", color=colour, label=f"{name}: true discounted return")
-    ax_bias.plot(steps_axis, [e - t for _, e, t in log[name]], "-o", ms=3, color=colour, label=f"{name}")
+    estimates = np.array([[e for _, e, _ in logs[seed][name]] for seed in SEEDS])      # (seeds, evaluations)
+    truths = np.array([[t for *_, t in logs[seed][name]] for seed in SEEDS])
+    for values, style, what, axis in ((estimates, "-o", f"{name}: estimate Q(s, π(s))", ax),
+                                      (truths, "--", f"{name}: true discounted return", ax),
+                                      (estimates - truths, "-o", name, ax_bias)):
+        axis.plot(steps_axis, values.mean(axis=0), style, ms=3, color=colour, label=what)
+        if len(SEEDS) > 1:                                                            # the spread over seeds
+            axis.fill_between(steps_axis, values.min(axis=0), values.max(axis=0), color=colour, alpha=0.12)
+over = (f"mean of seeds {', '.join(map(str, SEEDS))}, band: min–max" if len(SEEDS) > 1
+        else f"seed {SEED}; --full: the mean and min–max of three seeds")
 ax.set_xlabel("environment steps")
 ax.set_ylabel("value, mean over 20 buffer states")
-ax.set_title("value estimates against the truth (Fujimoto et al. 2018, Fig. 1, on Pendulum-v1)", fontsize=9)
+ax.set_title(f"value estimates against the truth (Fujimoto et al. 2018, Fig. 1, on Pendulum-v1)\n{over}",
+             fontsize=9)
 ax.legend(fontsize=8)
 ax.grid(alpha=0.3)
 ax_bias.axhline(0, color="k", lw=1)
@@ -177,7 +218,7 @@ ax_bias.axvspan(log["TD3"][-max(2, len(log["TD3"]) // 4)][0], STEPS, color="grey
 ax_bias.set_ylim(-30, 60)
 ax_bias.set_xlabel("environment steps")
 ax_bias.set_ylabel("estimate − truth (cut at +60: both start far above)")
-ax_bias.set_title("the bias: DDPG settles above 0, TD3 below", fontsize=9)
+ax_bias.set_title(f"the bias: DDPG settles above 0, TD3 below\n{over}", fontsize=9)
 ax_bias.legend(fontsize=8)
 ax_bias.grid(alpha=0.3)
 fig.tight_layout()
@@ -186,9 +227,10 @@ figure(fig, "08_overestimation.png")
 # %% [markdown]
 # ## 4. What went wrong?
 #
-# A TD3 with a silent bug, trained with the same settings and seed for 6,000 steps and measured as
-# above, from states of its own replay buffer. It raises no error; its critic loss is the smallest of
-# any run in this lesson. Diagnose it from the numbers and the figure, then read `MysteryTD3`.
+# A TD3 with a silent bug, trained with the same settings and seed(s) for 6,000 steps and measured as
+# above, from states of its own replay buffer (the figure shows the first seed). It raises no error;
+# its critic loss is the smallest of any run in this lesson. Diagnose it from the numbers and the
+# figure, then read `MysteryTD3`.
 
 # %%
 class MysteryTD3(TD3):
@@ -203,18 +245,27 @@ class MysteryTD3(TD3):
 
 
 MYSTERY_STEPS = 6_000
-mystery = MysteryTD3(3, 1, TD3Config(**shared), seed=SEED)
-mystery_runner = EnvRunner(make_env("Pendulum-v1"), seed=SEED)
-mystery_log = []
-for step in range(1, MYSTERY_STEPS + 1):
-    metrics = mystery.train_step(mystery_runner)
-    if step % 2000 == 0:
-        pick = np.random.default_rng(step)
-        estimate, truth = estimate_and_truth(mystery, mystery.buffer.obs[pick.integers(0, len(mystery.buffer), 20)])
-        greedy = evaluate(agent_policy(mystery, eval_env), eval_env, episodes=10, seed=100).returns.mean()
-        mystery_log.append((step, estimate.mean(), truth.mean(), greedy, metrics["critic_loss"]))
-        print(f"mystery, step {step:5d}   estimate {estimate.mean():7.1f}, true {truth.mean():7.1f}   "
-              f"greedy return {greedy:8.1f}   critic loss {metrics['critic_loss']:.3f}")
+
+
+def train_mystery(seed):
+    """MysteryTD3 from one seed -> [(step, mean estimate, mean truth, greedy return, critic loss)]."""
+    mystery = MysteryTD3(3, 1, TD3Config(**shared), seed=seed)
+    mystery_runner = EnvRunner(make_env("Pendulum-v1"), seed=seed)
+    rows = []
+    for step in range(1, MYSTERY_STEPS + 1):
+        metrics = mystery.train_step(mystery_runner)
+        if step % 2000 == 0:
+            pick = np.random.default_rng(step)
+            estimate, truth = estimate_and_truth(mystery, mystery.buffer.obs[pick.integers(0, len(mystery.buffer), 20)])
+            greedy = evaluate(agent_policy(mystery, eval_env), eval_env, episodes=10, seed=100).returns.mean()
+            rows.append((step, estimate.mean(), truth.mean(), greedy, metrics["critic_loss"]))
+            print(f"mystery, seed {seed}, step {step:5d}   estimate {estimate.mean():7.1f}, true {truth.mean():7.1f}   "
+                  f"greedy return {greedy:8.1f}   critic loss {metrics['critic_loss']:.3f}")
+    return rows
+
+
+mystery_logs = {seed: train_mystery(seed) for seed in SEEDS}
+mystery_log = mystery_logs[SEED]
 
 fig, ax = plt.subplots(figsize=(7, 3.8))
 for rows, name, colour in ((log["TD3"][:MYSTERY_STEPS // 2000], "TD3 (section 2)", "tab:blue"),
@@ -223,7 +274,7 @@ for rows, name, colour in ((log["TD3"][:MYSTERY_STEPS // 2000], "TD3 (section 2)
     ax.plot([r[0] for r in rows], [r[2] for r in rows], "--s", color=colour, label=f"{name}: true discounted return")
 ax.set_xlabel("environment steps")
 ax.set_ylabel("value, mean over 20 buffer states")
-ax.set_title("a TD3 with a silent bug", fontsize=9)
+ax.set_title(f"a TD3 with a silent bug (seed {SEED})", fontsize=9)
 ax.legend(fontsize=8)
 ax.grid(alpha=0.3)
 fig.tight_layout()
@@ -237,13 +288,17 @@ figure(fig, "08_what_went_wrong.png")
 
 # %%
 reveal(8, "what went wrong")
-estimates = np.array([r[1] for r in mystery_log])
-checks("the mystery critic is measurably wrong as the answer says: its estimate stays within one step's "
-       "cost (above −16) and moves by under 5 across the evaluations, while TD3's fell below −40",
-       estimates.min() > -16 and np.ptp(estimates) < 5 and log["TD3"][MYSTERY_STEPS // 2000 - 1][1] < -40,
-       f"mystery {np.round(estimates, 1)}; TD3 at {MYSTERY_STEPS:,}: {log['TD3'][MYSTERY_STEPS // 2000 - 1][1]:.1f}")
-checks("and it never learns to swing up: its greedy return stays at or below −1,000",
-       max(r[3] for r in mystery_log) <= -1000, f"best {max(r[3] for r in mystery_log):.1f}")
+stuck = {seed: np.array([r[1] for r in mystery_logs[seed]]) for seed in SEEDS}        # the mystery's estimates
+healthy = {seed: logs[seed]["TD3"][MYSTERY_STEPS // 2000 - 1][1] for seed in SEEDS}    # TD3's, same seed and step
+checks("the mystery critic is measurably wrong as the answer says, in every seed: its estimate stays within "
+       "one step's cost (above −16) and moves by under 5 across the evaluations, while TD3's fell below −40 "
+       f"({SEEDS_NOTE})",
+       all(stuck[seed].min() > -16 and np.ptp(stuck[seed]) < 5 and healthy[seed] < -40 for seed in SEEDS),
+       "; ".join(f"seed {seed}: mystery {np.round(stuck[seed], 1)}, TD3 at {MYSTERY_STEPS:,}: {healthy[seed]:.1f}"
+                 for seed in SEEDS))
+best_mystery = {seed: max(r[3] for r in mystery_logs[seed]) for seed in SEEDS}
+checks("and it never learns to swing up: its greedy return stays at or below −1,000 in every seed",
+       max(best_mystery.values()) <= -1000, ", ".join(f"seed {seed}: best {v:.1f}" for seed, v in best_mystery.items()))
 
 # %% [markdown]
 # ## Exercise: TD3's target

@@ -1,7 +1,8 @@
 # %% [markdown]
 # # Lesson 9 — SAC: the squashed Gaussian, its log-probability, and a temperature that finds its level
 #
-#     python lessons/09_sac_squashed_gaussian.py            (about 30 seconds; --full: 256-256, 20k steps)
+#     python lessons/09_sac_squashed_gaussian.py            (about 30 seconds, one seed; --full: 256-256,
+#                                                           20k steps, seeds 0, 1, 2)
 #
 # Soft Actor-Critic (Haarnoja et al., 2018, "Soft Actor-Critic Algorithms and Applications",
 # arXiv:1812.05905) replaces "deterministic actor + added noise" by a stochastic policy, and adds to
@@ -23,6 +24,8 @@ import numpy as np
 from lessonkit import (
     FULL,
     SEED,
+    SEEDS,
+    SEEDS_NOTE,
     Checks,
     exercise,
     figure,
@@ -179,34 +182,43 @@ quote_between(SAC.update, "# [13]", "# [14]")
 # The gradient is α · (entropy − H̄): while the policy is more random than H̄, α falls, and with it the
 # reward for randomness; if the entropy dropped below H̄, α would rise. Train SAC on Pendulum for
 # 10,000 steps (quick: 64-64 networks, batch 128, learning rates 1e-3, γ = 0.98, α starting at 1)
-# and watch both.
+# and watch both. Quick mode trains one seed; `--full` (256-256 networks, batch 256, 20,000 steps)
+# trains three (`SEEDS`: 0, 1, 2), and each of the three claims below must hold in every one of them.
 
 # %%
 STEPS = 20_000 if FULL else 10_000
 sizes = dict(hidden=(256, 256), batch_size=256) if FULL else dict(hidden=(64, 64), batch_size=128)
 cfg = SACConfig(**sizes, actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3, gamma=0.98, start_steps=1000)
 env, eval_env = make_env("Pendulum-v1"), make_env("Pendulum-v1")
-agent = SAC(3, 1, cfg, seed=SEED)
-runner = EnvRunner(env, seed=SEED)
-alpha, entropy = [], []
-for step in range(1, STEPS + 1):
-    metrics = agent.train_step(runner)
-    if metrics:
-        alpha.append(metrics["alpha"])
-        entropy.append(metrics["entropy"])
-    if step % 2000 == 0:
-        print(f"step {step:6d}   α {np.mean(alpha[-1000:]):.3f}   entropy {np.mean(entropy[-1000:]):+.3f} nats"
-              f"   (target H̄ = {agent.target_entropy:+.0f})")
-alpha, entropy = np.array(alpha), np.array(entropy)
-greedy = evaluate(agent_policy(agent, eval_env), eval_env, episodes=10, seed=100).returns.mean()
-print(f"greedy return over 10 episodes: {greedy:.1f};  α = {agent.temperature.alpha:.4f}")
-late = entropy[-2000:].mean()
-checks("α falls more than 5× from its start, while the policy is more random than the target",
-       alpha[-1] < alpha[0] / 5 and entropy[:3000].mean() > agent.target_entropy,
-       f"α {alpha[0]:.2f} -> {alpha[-1]:.3f}; mean entropy over the first 3,000 steps {entropy[:3000].mean():+.2f}")
-checks("the entropy settles at the target: within 0.15 nats of H̄ over the last 2,000 gradient steps",
-       abs(late - agent.target_entropy) < 0.15, f"{late:+.3f}")
-checks("SAC learned to swing up and balance (greedy return above −250)", greedy > -250, f"{greedy:.1f}")
+alphas, entropies, greedy = {}, {}, {}            # per seed: α and the entropy at each gradient step; return
+for seed in SEEDS:                               # (SEED,) in quick mode; SEED, SEED + 1, SEED + 2 with --full
+    agent = SAC(3, 1, cfg, seed=seed)
+    runner = EnvRunner(env, seed=seed)
+    alpha, entropy = [], []
+    for step in range(1, STEPS + 1):
+        metrics = agent.train_step(runner)
+        if metrics:
+            alpha.append(metrics["alpha"])
+            entropy.append(metrics["entropy"])
+        if step % 2000 == 0:
+            print(f"seed {seed}, step {step:6d}   α {np.mean(alpha[-1000:]):.3f}   "
+                  f"entropy {np.mean(entropy[-1000:]):+.3f} nats   (target H̄ = {agent.target_entropy:+.0f})")
+    alphas[seed], entropies[seed] = np.array(alpha), np.array(entropy)
+    greedy[seed] = evaluate(agent_policy(agent, eval_env), eval_env, episodes=10, seed=100).returns.mean()
+    print(f"seed {seed}: greedy return over 10 episodes: {greedy[seed]:.1f};  α = {agent.temperature.alpha:.4f}")
+target = agent.target_entropy                    # H̄ = −dim(A), the same for every seed
+early = {seed: entropies[seed][:3000].mean() for seed in SEEDS}
+late = {seed: entropies[seed][-2000:].mean() for seed in SEEDS}
+checks(f"α falls more than 5× from its start in every seed, while the policy is more random than the target "
+       f"({SEEDS_NOTE})",
+       all(alphas[s][-1] < alphas[s][0] / 5 and early[s] > target for s in SEEDS),
+       "; ".join(f"seed {s}: α {alphas[s][0]:.2f} -> {alphas[s][-1]:.3f}, mean entropy over the first 3,000 steps "
+                 f"{early[s]:+.2f}" for s in SEEDS))
+checks("the entropy settles at the target in every seed: within 0.15 nats of H̄ over the last 2,000 gradient steps",
+       all(abs(late[s] - target) < 0.15 for s in SEEDS), ", ".join(f"seed {s}: {late[s]:+.3f}" for s in SEEDS))
+checks("SAC learned to swing up and balance in every seed (greedy return above −250)",
+       all(g > -250 for g in greedy.values()), ", ".join(f"seed {s}: {g:.1f}" for s, g in greedy.items()))
+alpha, entropy = alphas[SEED], entropies[SEED]   # the first seed's run, for the picture
 
 # %% [markdown]
 # **Question (negative entropy).** The target entropy is H̄ = −1 nat. How can a policy's entropy be
@@ -237,9 +249,9 @@ ax2.set_yscale("log")
 ax2b = ax2.twinx()
 smooth = np.convolve(entropy, np.ones(100) / 100, mode="valid")
 ax2b.plot(grad_steps[99:], smooth, color="tab:green", lw=1.2, label="entropy estimate (100-step mean)")
-ax2b.axhline(agent.target_entropy, color="tab:green", ls="--", lw=1, label="target H̄ = −1")
+ax2b.axhline(target, color="tab:green", ls="--", lw=1, label="target H̄ = −1")
 ax2b.set_ylabel("entropy, nats", color="tab:green")
-ax2.set_title("SAC on Pendulum: α falls until the entropy reaches H̄", fontsize=9)
+ax2.set_title(f"SAC on Pendulum, seed {SEED}: α falls until the entropy reaches H̄", fontsize=9)
 lines = ax2.get_legend_handles_labels()
 lines2 = ax2b.get_legend_handles_labels()
 ax2.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="upper right")

@@ -1,7 +1,8 @@
 # %% [markdown]
 # # Lesson 10 — sparse rewards and Hindsight Experience Replay on FetchReach
 #
-#     python lessons/10_her_fetch_reach.py            (about a minute; --full: the 10k-step preset, 256-256)
+#     python lessons/10_her_fetch_reach.py            (about a minute, one seed; --full: the 10k-step preset,
+#                                                     256-256, seeds 0, 1, 2)
 #
 # FetchReach-v4 (gymnasium-robotics, MuJoCo): move a robot arm's gripper to a goal in the air. The
 # reward is sparse — r = 0 if the gripper ends the step within 5 cm of the goal, else −1 — so an agent
@@ -25,6 +26,8 @@ from lessonkit import (
     FULL,
     OUT,
     SEED,
+    SEEDS,
+    SEEDS_NOTE,
     Checks,
     exercise,
     figure,
@@ -145,33 +148,40 @@ reveal(10, "why 80 %")
 # FetchReach-v4`), twice, identical but for `her`: 64-64 networks, batch 128, 500 random steps,
 # γ = 0.95, inputs normalised, 2,500 steps; every 500 steps 20 greedy evaluation episodes
 # (`--full`: the preset's 256-256 networks, batch 256 and 10,000 steps). The run folders, with their
-# CSV logs, go to the lesson's output folder.
+# CSV logs, go to the lesson's output folder. Quick mode trains the pair from one seed; `--full` from
+# three (`SEEDS`: 0, 1, 2), and both claims below must hold in every one of them.
 
 # %%
 STEPS = 10_000 if FULL else 2_500
 agent_settings = {} if FULL else dict(hidden=(64, 64), batch_size=128, start_steps=500)
-success = {}
-for her in ("future", "none"):
-    run_dir = OUT / "10_runs" / f"her-{her}"
-    shutil.rmtree(run_dir, ignore_errors=True)                  # a fresh run every time the lesson runs
-    new_run("td3", "FetchReach-v4", run_dir, seed=SEED, agent_overrides=agent_settings,
-            run_overrides=dict(steps=STEPS, eval_every=500, eval_episodes=20, log_every=500,
-                               checkpoint_every=10 ** 9, her=her))
-    train(run_dir, progress=False)
-    with open(run_dir / "progress.csv", newline="") as f:
-        rows = [r for r in csv.DictReader(f) if r["eval_success"] != ""]
-    success[her] = (np.array([int(r["step"]) for r in rows]), np.array([float(r["eval_success"]) for r in rows]))
-    with open(run_dir / "episodes.csv", newline="") as f:
-        reached = [float(r["success"]) for r in csv.DictReader(f)]
-    print(f"HER {her:6s}: greedy success " + ", ".join(f"{s}: {v:.2f}" for s, v in zip(*success[her]))
-          + f";  training episodes ending at the goal: {int(sum(reached))} of {len(reached)}")
+success = {}                                     # {(seed, her): (evaluation steps, greedy success rates)}
+for seed in SEEDS:                               # (SEED,) in quick mode; SEED, SEED + 1, SEED + 2 with --full
+    for her in ("future", "none"):
+        run_dir = OUT / "10_runs" / f"seed-{seed}" / f"her-{her}"
+        shutil.rmtree(run_dir, ignore_errors=True)              # a fresh run every time the lesson runs
+        new_run("td3", "FetchReach-v4", run_dir, seed=seed, agent_overrides=agent_settings,
+                run_overrides=dict(steps=STEPS, eval_every=500, eval_episodes=20, log_every=500,
+                                   checkpoint_every=10 ** 9, her=her))
+        train(run_dir, progress=False)
+        with open(run_dir / "progress.csv", newline="") as f:
+            rows = [r for r in csv.DictReader(f) if r["eval_success"] != ""]
+        success[seed, her] = (np.array([int(r["step"]) for r in rows]),
+                              np.array([float(r["eval_success"]) for r in rows]))
+        with open(run_dir / "episodes.csv", newline="") as f:
+            reached = [float(r["success"]) for r in csv.DictReader(f)]
+        print(f"seed {seed}, HER {her:6s}: greedy success "
+              + ", ".join(f"{s}: {v:.2f}" for s, v in zip(*success[seed, her]))
+              + f";  training episodes ending at the goal: {int(sum(reached))} of {len(reached)}")
 
 zero_action = evaluate(lambda o: np.zeros(4), env, episodes=20, seed=1_000_000).successes.mean()
 print(f"for scale: doing nothing (a zero action) succeeds in {zero_action:.2f} of those evaluation episodes")
-checks("with HER, TD3 reaches the goal in at least 80 % of the evaluation episodes", success["future"][1][-1] >= 0.8,
-       f"{success['future'][1][-1]:.2f}")
-checks("without HER, the same agent stalls: 10 % success or less, where it saw no success to learn from",
-       success["none"][1][-1] <= 0.1, f"{success['none'][1][-1]:.2f}")
+last = {key: rates[-1] for key, (_, rates) in success.items()}        # the last evaluation's success rate
+checks(f"with HER, TD3 reaches the goal in at least 80 % of the evaluation episodes, in every seed ({SEEDS_NOTE})",
+       all(last[seed, "future"] >= 0.8 for seed in SEEDS),
+       ", ".join(f"seed {seed}: {last[seed, 'future']:.2f}" for seed in SEEDS))
+checks("without HER, the same agent stalls in every seed: 10 % success or less, where it saw no success to learn "
+       "from", all(last[seed, "none"] <= 0.1 for seed in SEEDS),
+       ", ".join(f"seed {seed}: {last[seed, 'none']:.2f}" for seed in SEEDS))
 
 # %% [markdown]
 # **Question (why plain replay stalls).** Both agents see the same kind of states and take the same
@@ -200,14 +210,17 @@ ax1.set_ylabel("y (m)")
 ax1.set_title("one random episode seen from above; circles: 5 cm", fontsize=9)
 ax1.legend(fontsize=7, loc="best")
 ax1.grid(alpha=0.3)
-for her, colour in (("future", "tab:blue"), ("none", "tab:red")):
-    ax2.plot(*success[her], "-o", color=colour,
-             label="TD3 + HER ('future', k = 4)" if her == "future" else "TD3, plain replay")
+for her, colour, name in (("future", "tab:blue", "TD3 + HER ('future', k = 4)"),
+                          ("none", "tab:red", "TD3, plain replay")):
+    for seed in SEEDS:                                           # one line per seed, named once
+        ax2.plot(*success[seed, her], "-o", color=colour, alpha=1.0 if len(SEEDS) == 1 else 0.6,
+                 label=name if seed == SEED else None)
 ax2.axhline(zero_action, color="grey", ls=":", label="zero action")
 ax2.set_xlabel("environment steps")
 ax2.set_ylabel("greedy success rate, 20 episodes")
 ax2.set_ylim(-0.05, 1.05)
-ax2.set_title("FetchReach-v4: the same agent with and without hindsight", fontsize=9)
+ax2.set_title("FetchReach-v4: the same agent with and without hindsight"
+              + f", seed{'s' if len(SEEDS) > 1 else ''} {', '.join(map(str, SEEDS))}", fontsize=9)
 ax2.legend(fontsize=8)
 ax2.grid(alpha=0.3)
 fig.tight_layout()

@@ -2,12 +2,14 @@
 from its file, and the exercise checker. Nothing of reinforcement learning lives here: the lessons use
 tinyrl's own modules for that.
 
-    from lessonkit import FULL, SEED, Checks, exercise, figure, quote, reveal, try_exercise
+    from lessonkit import FULL, SEED, SEEDS, SEEDS_NOTE, Checks, exercise, figure, quote, reveal, try_exercise
 
 Quick mode is the default (each lesson runs in about a minute or less on one core); ``--full`` on the
 command line, or the environment variable ``TINYRL_LESSON_FULL=1`` in a notebook, selects the real run.
 ``--seed N`` (or ``TINYRL_LESSON_SEED=N``) trains the lessons' agents from another seed (default 0):
 a claim that an agent learns should hold for every seed, not only the one the lesson was written with.
+``SEEDS`` is what a training lesson loops over: (SEED,) in quick mode, (SEED, SEED + 1, SEED + 2) with
+``--full``, where each claim must hold in every seed; ``SEEDS_NOTE`` names them in the checks' text.
 
 Exercises: each lesson's exercise is a stub that the learner fills in; its reference solution lives in
 ``lessons/solutions/NN_name.py``, beside the questions' answers. ``@exercise(N)`` over the learner's
@@ -66,6 +68,12 @@ def _seed() -> int:
 
 
 SEED = _seed()
+# The seeds a training lesson checks its claims over: one in quick mode (CI runs it, in about a minute),
+# three with --full, and a claim must then hold in every one. SEEDS_NOTE says which, where a check states
+# its claim, so that a quick run never passes for more than it measured.
+SEEDS = (SEED, SEED + 1, SEED + 2) if FULL else (SEED,)
+SEEDS_NOTE = (f"seeds {SEED}, {SEED + 1}, {SEED + 2}" if FULL
+              else f"quick mode: one seed, {SEED}; --full checks seeds {SEED}, {SEED + 1}, {SEED + 2}")
 BLAS_LIMIT = threadpool_limits(limits=1, user_api="blas")   # the whole process; .restore_original_limits() undoes it
 OUT = Path(os.environ.get("TINYRL_LESSON_OUT") or Path(__file__).resolve().parent / "out")
 REPO = Path(__file__).resolve().parent.parent

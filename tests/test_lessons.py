@@ -305,6 +305,33 @@ def test_checks_stop_at_a_false_claim_and_a_weak_checker_is_reported(monkeypatch
         lessonkit.try_exercise(checks, "one", calls, broken, lambda: 2)
 
 
+TRAINING = ["07_ddpg_on_pendulum", "08_td3_three_tricks", "09_sac_squashed_gaussian", "10_her_fetch_reach"]
+
+
+def test_seeds_are_one_in_quick_mode_and_three_with_full():
+    """lessonkit.SEEDS: (SEED,) in quick mode, three seeds with --full; SEEDS_NOTE says which."""
+    import os
+    import subprocess
+
+    code = "import lessonkit\nprint(lessonkit.SEEDS)\nprint(lessonkit.SEEDS_NOTE)"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("TINYRL_LESSON_")}
+    for args, seeds, note in (([], "(0,)", "quick mode: one seed, 0; --full checks seeds 0, 1, 2"),
+                              (["--full"], "(0, 1, 2)", "seeds 0, 1, 2"),
+                              (["--full", "--seed", "4"], "(4, 5, 6)", "seeds 4, 5, 6")):
+        out = subprocess.run([sys.executable, "-c", code, *args], cwd=LESSON_DIR, env=env, capture_output=True,
+                             text=True, timeout=60)
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.splitlines() == [seeds, note], (args, out.stdout)
+
+
+@pytest.mark.parametrize("name", TRAINING)
+def test_training_lessons_check_their_claims_over_the_seeds(name):
+    """Each training lesson trains once per seed of SEEDS and names the seeds where it states a claim."""
+    source = (LESSON_DIR / f"{name}.py").read_text()
+    assert "for seed in SEEDS:" in source, f"{name} does not loop over SEEDS"
+    assert "({SEEDS_NOTE})" in source, f"{name}'s checks do not say which seeds they measured"
+
+
 def test_quote_reads_the_source_file(monkeypatch, capsys):
     monkeypatch.syspath_prepend(str(LESSON_DIR))
     import lessonkit
