@@ -177,6 +177,7 @@ STEPS = 20_000 if FULL else 10_000
 env, eval_env = make_env("Pendulum-v1"), make_env("Pendulum-v1")
 long_env = make_env("Pendulum-v1", max_episode_steps=400)
 
+
 def belief_and_truth(agent, policy, n=10, seed=100):
     """Q(s₀, μ(s₀)) and the discounted return of the greedy policy from s₀, for n seeded start states."""
     q, g = np.zeros(n), np.zeros(n)
