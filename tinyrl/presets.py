@@ -117,9 +117,10 @@ PRESETS.update({
     # it learned nothing in 110k steps: α fell from 1 to 4e-4 within 20k steps, the entropy reached
     # H̄ = −4 and stayed there (results/attempts/sac-FetchPush-v4-s0-scratch). With 20× fewer α steps
     # here and α's lr 1e-3, α fell over 200k steps (1 → 0.007), the policy explored nearly uniformly until
-    # then, and pushed: 0.90 on 100 fresh episodes at 280k, 0.94 at 314k (results/sac-FetchPush-v4). With
+    # then, and pushed: 0.90 on 100 fresh episodes at 280k, 0.94 at 314k
+    # (results/attempts/sac-FetchPush-v4-s0-alpha-lr-1e-3). With
     # α's lr 3e-3 (this preset) α falls three times as fast and Push comes 50k steps sooner: 0.90 at
-    # 230k, 0.93 at 250k, so 250k steps (results/sac-FetchPush-v4-alpha-lr-3e-3; one seed so far).
+    # 230k, 0.93 at 250k, so 250k steps (results/sac-FetchPush-v4; one seed so far).
     ("sac", "FetchPush-v4"): {"agent": dict(_PUSH, gamma=0.98, tau=0.00128, batch_size=2048, update_every=800,
                                             gradient_steps=40, alpha_lr=3e-3),
                               "run": dict(_PUSH_RUN, steps=250_000)},
