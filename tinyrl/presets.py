@@ -120,7 +120,8 @@ PRESETS.update({
     # then, and pushed: 0.90 on 100 fresh episodes at 280k, 0.94 at 314k
     # (results/attempts/sac-FetchPush-v4-s0-alpha-lr-1e-3). With
     # α's lr 3e-3 (this preset) α falls three times as fast and Push comes 50k steps sooner: 0.90 at
-    # 230k, 0.93 at 250k, so 250k steps (results/sac-FetchPush-v4; one seed so far).
+    # 230k, 0.93 at 250k, so 250k steps (results/sac-FetchPush-v4). Seed 1 reached only 0.77 at 250k
+    # (results/attempts/sac-FetchPush-v4-s1): one seed of two is ≥ 0.9 within 250k with this preset.
     ("sac", "FetchPush-v4"): {"agent": dict(_PUSH, gamma=0.98, tau=0.00128, batch_size=2048, update_every=800,
                                             gradient_steps=40, alpha_lr=3e-3),
                               "run": dict(_PUSH_RUN, steps=250_000)},
