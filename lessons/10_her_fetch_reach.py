@@ -179,14 +179,24 @@ last = {key: rates[-1] for key, (_, rates) in success.items()}        # the last
 checks(f"with HER, TD3 reaches the goal in at least 80 % of the evaluation episodes, in every seed ({SEEDS_NOTE})",
        all(last[seed, "future"] >= 0.8 for seed in SEEDS),
        ", ".join(f"seed {seed}: {last[seed, 'future']:.2f}" for seed in SEEDS))
-checks("without HER, the same agent stalls in every seed: 10 % success or less, where it saw no success to learn "
-       "from", all(last[seed, "none"] <= 0.1 for seed in SEEDS),
-       ", ".join(f"seed {seed}: {last[seed, 'none']:.2f}" for seed in SEEDS))
+# where HER first reaches 80 % (or its last evaluation, if it never does), and plain replay at that step
+solved_at = {seed: int(np.argmax(success[seed, "future"][1] >= 0.8)) if (success[seed, "future"][1] >= 0.8).any()
+             else len(success[seed, "future"][1]) - 1 for seed in SEEDS}
+plain_then = {seed: success[seed, "none"][1][solved_at[seed]] for seed in SEEDS}
+checks("without HER, the same agent is still stalled when HER has solved the task, in every seed: 10 % success "
+       f"or less at the evaluation where HER first reaches 80 % ({SEEDS_NOTE})",
+       all(plain_then[seed] <= 0.1 for seed in SEEDS),
+       ", ".join(f"seed {seed}: {plain_then[seed]:.2f} at step {success[seed, 'none'][0][solved_at[seed]]:,}, "
+                 f"{last[seed, 'none']:.2f} at the end" for seed in SEEDS))
 
 # %% [markdown]
+# Plain replay is not hopeless on Reach, only slow: in `--full` (10,000 steps) it ended at 0.20, 0.70 and
+# 1.00 in seeds 0, 1, 2 (seed 2 passed 80 % at 6,000 steps, four times HER's 1,500), but at the step where
+# HER first passed 80 % it was at 0.00, 0.05 and 0.00. So the claim is made there, not at the end.
+#
 # **Question (why plain replay stalls).** Both agents see the same kind of states and take the same
-# kind of actions. Why does the plain one learn nothing at all? (Think of the critic it can fit to its
-# rewards, and of lesson 6's flat critic.)
+# kind of actions. Why does the plain one learn nothing while HER learns the task? (Think of the critic it
+# can fit to its rewards, and of lesson 6's flat critic.)
 
 # %%
 reveal(10, "why plain replay stalls")
