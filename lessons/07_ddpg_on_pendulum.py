@@ -197,22 +197,29 @@ tuned = {k: v for k, v in preset("ddpg", "Pendulum-v1")["agent"].items() if FULL
 checks("these are tinyrl/presets.py's Pendulum settings for DDPG"
        + ("" if FULL else ", but for the network and batch size"),
        all(getattr(cfg, k) == v for k, v in tuned.items()))
-before, logs, finished = {}, {}, {}              # per seed: untrained return, evaluations, training episodes
-for seed in SEEDS:                               # (SEED,) in quick mode; SEED, SEED + 1, SEED + 2 with --full
-    agent = DDPG(3, 1, cfg, seed=seed)
-    runner = EnvRunner(env, seed=seed)
+def train_and_watch(agent, runner, steps, label):
+    """Train for ``steps`` env steps; every 2,000: the greedy return, Q(s₀, μ(s₀)) and the true G.
+    -> [(step, greedy return, mean Q, mean G)]"""
     policy = agent_policy(agent, env)
-    before[seed] = evaluate(policy, eval_env, episodes=10, seed=100).returns.mean()
-    print(f"seed {seed}: untrained greedy policy: {before[seed]:8.1f}")
-    logs[seed] = []
-    for step in range(1, STEPS + 1):
+    rows = []
+    for step in range(1, steps + 1):
         metrics = agent.train_step(runner)             # lines [5]-[14], once
         if step % 2000 == 0:
             greedy = evaluate(policy, eval_env, episodes=10, seed=100).returns.mean()
             q, g = belief_and_truth(agent, policy)
-            logs[seed].append((step, greedy, q.mean(), g.mean()))
-            print(f"seed {seed}, step {step:6d}  greedy return {greedy:8.1f}   Q(s₀, μ(s₀)) {q.mean():8.1f}   "
+            rows.append((step, greedy, q.mean(), g.mean()))
+            print(f"{label}, step {step:6d}  greedy return {greedy:8.1f}   Q(s₀, μ(s₀)) {q.mean():8.1f}   "
                   f"discounted return G {g.mean():8.1f}   critic loss {metrics['critic_loss']:.3f}")
+    return rows
+
+
+before, logs, finished = {}, {}, {}              # per seed: untrained return, evaluations, training episodes
+for seed in SEEDS:                               # (SEED,) in quick mode; SEED, SEED + 1, SEED + 2 with --full
+    agent = DDPG(3, 1, cfg, seed=seed)
+    runner = EnvRunner(env, seed=seed)
+    before[seed] = evaluate(agent_policy(agent, env), eval_env, episodes=10, seed=100).returns.mean()
+    print(f"seed {seed}: untrained greedy policy: {before[seed]:8.1f}")
+    logs[seed] = train_and_watch(agent, runner, STEPS, f"seed {seed}")
     finished[seed] = runner.finished
 checks(f"the untrained policy scores −1,000 or worse in every seed ({SEEDS_NOTE})",
        all(b <= -1000 for b in before.values()), ", ".join(f"seed {s}: {b:.1f}" for s, b in before.items()))
@@ -313,18 +320,9 @@ class MysteryDDPG(DDPG):
 MYSTERY_STEPS = 8_000
 mystery_logs = {}
 for seed in SEEDS:
-    mystery = MysteryDDPG(3, 1, cfg, seed=seed)
-    mystery_runner = EnvRunner(make_env("Pendulum-v1"), seed=seed)
-    mystery_policy = agent_policy(mystery, env)
-    mystery_logs[seed] = []
-    for step in range(1, MYSTERY_STEPS + 1):
-        metrics = mystery.train_step(mystery_runner)
-        if step % 2000 == 0:
-            greedy = evaluate(mystery_policy, eval_env, episodes=10, seed=100).returns.mean()
-            q, g = belief_and_truth(mystery, mystery_policy)
-            mystery_logs[seed].append((step, greedy, q.mean(), g.mean()))
-            print(f"mystery, seed {seed}, step {step:5d}  greedy return {greedy:8.1f}   Q(s₀, μ(s₀)) {q.mean():8.1f}   "
-                  f"discounted return G {g.mean():8.1f}   critic loss {metrics['critic_loss']:.3f}")
+    mystery_logs[seed] = train_and_watch(MysteryDDPG(3, 1, cfg, seed=seed),
+                                         EnvRunner(make_env("Pendulum-v1"), seed=seed), MYSTERY_STEPS,
+                                         f"mystery, seed {seed}")
 mystery_log = mystery_logs[SEED]
 
 fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 3.8))

@@ -179,9 +179,13 @@ last = {key: rates[-1] for key, (_, rates) in success.items()}        # the last
 checks(f"with HER, TD3 reaches the goal in at least 80 % of the evaluation episodes, in every seed ({SEEDS_NOTE})",
        all(last[seed, "future"] >= 0.8 for seed in SEEDS),
        ", ".join(f"seed {seed}: {last[seed, 'future']:.2f}" for seed in SEEDS))
-# where HER first reaches 80 % (or its last evaluation, if it never does), and plain replay at that step
-solved_at = {seed: int(np.argmax(success[seed, "future"][1] >= 0.8)) if (success[seed, "future"][1] >= 0.8).any()
-             else len(success[seed, "future"][1]) - 1 for seed in SEEDS}
+def first_at_least(rates, level):
+    """The index of the first evaluation whose success rate is ≥ level (the last one if none is)."""
+    hits = np.flatnonzero(rates >= level)
+    return int(hits[0]) if hits.size else len(rates) - 1
+
+
+solved_at = {seed: first_at_least(success[seed, "future"][1], 0.8) for seed in SEEDS}    # where HER reaches 80 %
 plain_then = {seed: success[seed, "none"][1][solved_at[seed]] for seed in SEEDS}
 checks("without HER, the same agent is still stalled when HER has solved the task, in every seed: 10 % success "
        f"or less at the evaluation where HER first reaches 80 % ({SEEDS_NOTE})",

@@ -45,7 +45,7 @@ def make_agent(algo: str, env_id: str, agent_overrides: dict | None = None, buff
     overrides), but with a replay buffer of at most ``buffer_size``: an update's cost does not depend on
     the buffer's capacity, and a bench should not take a run's memory."""
     from .presets import preset
-    from .train import BUFFER_SETTINGS, RunConfig, build
+    from .train import RunConfig, build, refuse_buffer_settings
 
     p = preset(algo, env_id)
     try:
@@ -53,10 +53,9 @@ def make_agent(algo: str, env_id: str, agent_overrides: dict | None = None, buff
         run.buffer_size = min(run.buffer_size, buffer_size)
     except ValueError as e:
         raise TinyRLError(str(e)) from None
-    for key in BUFFER_SETTINGS:                  # build() would name --run-set, which bench does not have
-        if key in (agent_overrides or {}):
-            raise TinyRLError(f"--set {key}: a replay buffer setting, and tinyrl bench times updates, whose cost "
-                              "does not depend on it (its buffer holds at most 100,000 transitions); drop it")
+    refuse_buffer_settings(agent_overrides or {}, advice=(  # build() would name --run-set, which bench lacks
+        "--set {key}: a replay buffer setting, and tinyrl bench times updates, whose cost does not depend on it "
+        "(its buffer holds at most 100,000 transitions); drop it"))
     settings = {**p["agent"], **(agent_overrides or {})}
     env, agent = build(run, settings)
     return env, agent, run, settings

@@ -123,10 +123,13 @@ class PixelEncoder:
         self.check(obs)
         self.net.train()
         rng = self.shift_rng
-        if self.shift and rng is None:              # an unseeded draw here would make runs unrepeatable
+        if not self.shift:
+            shift = lambda x: x                                   # noqa: E731  (no augmentation)
+        elif rng is None:                           # an unseeded draw here would make runs unrepeatable
             raise ValueError("the pixel encoder's random shifts draw from shift_rng, which is not set: plug the "
                              "encoder into an agent (Agent.use_encoder gives it the agent's generator) or pass one")
-        shift = (lambda x: random_shift(x, self.shift, rng)) if rng is not None and self.shift else (lambda x: x)
+        else:
+            shift = lambda x: random_shift(x, self.shift, rng)    # noqa: E731
         h_next = self.net.forward(shift(next_obs))
         h = self.net.forward(shift(obs))                         # cached for learn()
         return h, h_next

@@ -45,6 +45,7 @@ from .config import (
     check_run_with_agent,
     make_buffer,
     part_of,
+    refuse_buffer_settings,
     setting_tables,
 )
 from .folder import (
@@ -64,4 +65,5 @@ from .loop import train
 __all__ = ["BUFFER_SETTINGS", "EVAL_COLUMNS", "GLOSSARY", "GOAL_COLUMNS", "RESUMABLE", "RUN_COLUMNS", "RUN_FILES",
            "SEED_MAX", "SET_BY_CALLER", "RunConfig", "agent_policy", "build", "check_run_with_agent",
            "default_run_dir", "init_from_run", "load_agent", "make_buffer", "migrate_config", "new_run", "part_of",
-           "plan_run", "progress_columns", "read_config", "run_settings", "setting_tables", "train"]
+           "plan_run", "progress_columns", "read_config", "refuse_buffer_settings", "run_settings", "setting_tables",
+           "train"]

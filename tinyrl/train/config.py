@@ -113,12 +113,14 @@ BUFFER_SETTINGS = ("buffer_size", "her", "her_k", "normalize_obs")
 files written before they moved here hold them under "agent" (``tinyrl.train.folder.migrate_config``)."""
 
 
-def refuse_buffer_settings(agent_settings: dict) -> None:
+def refuse_buffer_settings(agent_settings: dict, advice: str | None = None) -> None:
     """A buffer setting given as an agent one (``--set buffer_size=…``) is a one-line error naming the
-    flag that sets it."""
+    flag that sets it; ``advice`` (formatted with ``key``) replaces that message where there is no such
+    flag (tinyrl bench)."""
     for key in BUFFER_SETTINGS:
         if key in agent_settings:
-            raise TinyRLError(f"{key} is a run setting, not an agent one: set it with --run-set {key}=... "
+            raise TinyRLError(advice.format(key=key) if advice else
+                              f"{key} is a run setting, not an agent one: set it with --run-set {key}=... "
                               f"(run_overrides in Python)")
 
 
