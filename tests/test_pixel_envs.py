@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tinyrl.envs import EnvRunner, EnvSpec, make_env
-from tinyrl.envs.pixels import area_weights, resize_area, to_frame
+from tinyrl.envs.pixels import area_weights, crop_box, resize_area, to_frame
 from tinyrl.errors import TinyRLError
 from tinyrl.frame_buffer import FrameReplayBuffer
 
@@ -22,6 +22,26 @@ def test_pixel_fields_round_trip_default_and_are_checked():
     for bad in ({"pixels": "yes"}, {"frame_size": 0}, {"frame_stack": 2.5}, {"grayscale": 1}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             EnvSpec.from_dict({"id": "Pendulum-v1", **bad})
+
+
+def test_a_crop_is_checked_recorded_and_keeps_its_part_of_the_frame():
+    spec = EnvSpec.from_dict({"id": "BipedalWalker-v3", "pixels": True, "crop": [0.4, 0.85, 0, 0.4]})
+    assert spec.crop == (0.4, 0.85, 0.0, 0.4) and EnvSpec.from_dict(spec.to_dict()) == spec
+    assert EnvSpec.from_dict({"id": "Pendulum-v1"}).crop is None             # a config.json from before it
+    for bad, words in (([0.5, 0.4, 0, 1], "top < bottom"), ([0, 1, 0], "four fractions"), ("top", "four fractions"),
+                       ([0, 1, 0, True], "numbers"), ([0, 1.5, 0, 1], "bottom ≤ 1")):
+        with pytest.raises(ValueError, match=f"crop = .*{words}"):
+            EnvSpec.from_dict({"id": "Pendulum-v1", "crop": bad})
+    assert crop_box(400, 600, (0.4, 0.85, 0.0, 0.4)) == (slice(160, 340), slice(0, 240))
+    assert crop_box(10, 10, (0.5, 0.51, 0.0, 0.01)) == (slice(5, 6), slice(0, 1))      # never empty
+    rgb = np.random.default_rng(1).integers(0, 256, (400, 600, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(to_frame(rgb, 32, True, (0.4, 0.85, 0.0, 0.4)),
+                                  to_frame(rgb[160:340, :240], 32, True))
+    env, plain = make_env(spec.replace(frame_size=24)), make_env("BipedalWalker-v3", render_mode="rgb_array")
+    obs, _ = env.reset(seed=2)
+    plain.reset(seed=2)
+    assert obs.shape == (24, 24, 3)
+    np.testing.assert_array_equal(obs[..., 2:], to_frame(plain.render()[160:340, :240], 24, grayscale=True))
 
 
 def test_area_resize_averages_what_each_output_pixel_covers():

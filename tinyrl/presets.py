@@ -141,6 +141,17 @@ PIXEL_PRESETS: dict[tuple[str, str], dict[str, dict]] = {
         "run": dict(steps=100_000, eval_every=5_000, eval_episodes=10, buffer_size=100_000),
         "env": dict(frame_size=32),
     },
+    # BipedalWalker-v3 from pixels: the flat walker's TD3 preset (γ 0.98, the −10 floor, 10k random steps)
+    # with the Pendulum encoder and update above, on 32×32 frames of the part of the 600×400 render where
+    # the walker is: rows 40–85 %, columns 0–40 % (the camera keeps the hull a fifth of the way across;
+    # squeezed whole, the walker would be a few pixels). Five greedy episodes every 25k steps, as an
+    # episode from pixels costs a render and an encoder pass per step. Chosen for time (issue 21: about
+    # three core-hours); results/td3-BipedalWalker-v3-pixels holds the run and what it scored.
+    ("td3", "BipedalWalker-v3"): {
+        "agent": dict(batch_size=128, update_every=2, encoder_channels=16, encoder_layers=3, random_shift=2),
+        "run": dict(steps=500_000, eval_every=25_000, eval_episodes=5, buffer_size=500_000),
+        "env": dict(frame_size=32, crop=(0.4, 0.85, 0.0, 0.4)),
+    },
 }
 
 

@@ -7,9 +7,11 @@ INTER_AREA does when shrinking): with A_h (size, H) and A_w (size, W) the weight
 
     out = A_h · image · A_wᵀ            (size, H) (H, W) (W, size) -> (size, size), per channel
 
-A frame is squeezed to a square whatever its aspect ratio (BipedalWalker renders 600×400), as DrQ-v2's
-84×84 frames are. Grayscale is luma with gymnasium's ``GrayscaleObservation`` weights (ITU-R BT.709):
-0.2125 R + 0.7154 G + 0.0721 B, taken before resizing, and the result rounded once, at the end.
+A frame can be cropped first (``crop_box``: fractions of its height and width, so that the part of a wide
+scene where the agent is gets the pixels). It is then squeezed to a square whatever its aspect ratio
+(BipedalWalker renders 600×400), as DrQ-v2's 84×84 frames are. Grayscale is luma with gymnasium's
+``GrayscaleObservation`` weights (ITU-R BT.709): 0.2125 R + 0.7154 G + 0.0721 B, taken before
+resizing, and the result rounded once, at the end.
 """
 
 from __future__ import annotations
@@ -42,8 +44,20 @@ def resize_area(image: np.ndarray, size: int) -> np.ndarray:
     return np.stack([rows @ image[..., c] @ cols.T for c in range(image.shape[2])], axis=-1)   # per channel
 
 
-def to_frame(rgb: np.ndarray, size: int, grayscale: bool) -> np.ndarray:
-    """A rendered (H, W, 3) uint8 image -> (size, size, 1) uint8 (grayscale) or (size, size, 3)."""
+def crop_box(height: int, width: int, crop: tuple[float, float, float, float]) -> tuple[slice, slice]:
+    """(top, bottom, left, right) fractions -> the rows and columns they keep of a (height, width) image:
+    rows [round(top·H), round(bottom·H)), columns [round(left·W), round(right·W)), at least one of each."""
+    top, bottom, left, right = crop
+    r0, c0 = round(top * height), round(left * width)
+    return (slice(r0, max(r0 + 1, round(bottom * height))), slice(c0, max(c0 + 1, round(right * width))))
+
+
+def to_frame(rgb: np.ndarray, size: int, grayscale: bool,
+             crop: tuple[float, float, float, float] | None = None) -> np.ndarray:
+    """A rendered (H, W, 3) uint8 image -> (size, size, 1) uint8 (grayscale) or (size, size, 3), of its
+    ``crop`` (``crop_box``) when one is given."""
+    if crop is not None:
+        rgb = rgb[crop_box(rgb.shape[0], rgb.shape[1], crop)]           # a view: cropped before any arithmetic
     image = rgb.astype(np.float32)
     image = image @ LUMA if grayscale else image                           # (H, W, 3) @ (3,) -> (H, W)
     small = resize_area(image, size)

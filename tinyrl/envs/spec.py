@@ -26,6 +26,19 @@ from ..settings import FLAG, TEXT, Valid, check_values, integer, number
 from .observations import GOAL_KEYS
 
 
+def parse_crop(value) -> tuple[float, float, float, float]:
+    """[top, bottom, left, right] -> a tuple of 4 floats, or a ValueError saying what is wrong with it."""
+    if isinstance(value, str) or not hasattr(value, "__len__") or len(value) != 4:
+        raise ValueError("it must be [top, bottom, left, right], four fractions of the frame, e.g. [0.4, 0.85, 0, 0.4]")
+    if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) for v in value):
+        raise ValueError("its four entries must be numbers, e.g. [0.4, 0.85, 0, 0.4]")
+    top, bottom, left, right = (float(v) for v in value)
+    if not (0.0 <= top < bottom <= 1.0 and 0.0 <= left < right <= 1.0):
+        raise ValueError("it needs 0 ≤ top < bottom ≤ 1 and 0 ≤ left < right ≤ 1 (fractions of the frame's "
+                         "height and width), e.g. [0.4, 0.85, 0, 0.4]")
+    return top, bottom, left, right
+
+
 @dataclass(frozen=True)
 class EnvSpec:
     """What a run's environment is: a gymnasium id, its make arguments, and its wrappers."""
@@ -47,10 +60,18 @@ class EnvSpec:
     """Pixels: one luma channel per frame (True) or RGB (False)."""
     frame_stack: int = 3
     """Pixels: the observation holds the last frame_stack frames, so that velocities can be seen (3: DrQ-v2)."""
+    crop: tuple[float, float, float, float] | None = None
+    """Pixels: (top, bottom, left, right), the part of the rendered frame kept before it is resized, as
+    fractions of its height and width (``pixels.crop_box``); None: the whole frame. BipedalWalker's camera
+    keeps the hull a fifth of the way across a 600×400 frame, so the walker fills a few percent of it:
+    (0.4, 0.85, 0.0, 0.4) keeps the 240×180 pixels around it."""
 
     # The type and range of every field above (see tinyrl.settings.Valid).
     VALID = {"id": TEXT, "kwargs": Valid("kwargs"), "reward_min": number(nullable=True), "pixels": FLAG,
-             "frame_size": integer(8, 512), "grayscale": FLAG, "frame_stack": integer(1, 16)}
+             "frame_size": integer(8, 512), "grayscale": FLAG, "frame_stack": integer(1, 16),
+             "crop": Valid("parsed", parse=parse_crop, nullable=True,
+                           what="[top, bottom, left, right], fractions with 0 ≤ top < bottom ≤ 1 and "
+                                "0 ≤ left < right ≤ 1")}
 
     @classmethod
     def from_dict(cls, values: dict) -> EnvSpec:
@@ -129,7 +150,7 @@ def make_env(spec: EnvSpec | str, *, training: bool = False, **make_kwargs):
     if spec.pixels:
         from .wrappers import pixel_wrappers
 
-        env = pixel_wrappers(env, spec.frame_size, spec.grayscale, spec.frame_stack)
+        env = pixel_wrappers(env, spec.frame_size, spec.grayscale, spec.frame_stack, spec.crop)
     check_spaces(env, env_id, pixels=spec.pixels)
     if training and spec.reward_min is not None:
         from .wrappers import RewardFloor

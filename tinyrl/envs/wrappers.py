@@ -56,22 +56,25 @@ class PixelObservation(gym.ObservationWrapper):
     call, so whoever else renders the environment (a video recorder) changes the frames the agent sees.
     """
 
-    def __init__(self, env: gym.Env, size: int, grayscale: bool) -> None:
+    def __init__(self, env: gym.Env, size: int, grayscale: bool,
+                 crop: tuple[float, float, float, float] | None = None) -> None:
         super().__init__(env)
         if env.render_mode != "rgb_array":
             raise ValueError(f"pixel observations need render_mode='rgb_array', the env has {env.render_mode!r}")
-        self.size, self.grayscale = int(size), bool(grayscale)
+        self.size, self.grayscale, self.crop = int(size), bool(grayscale), crop
         self.observation_space = spaces.Box(0, 255, (self.size, self.size, 1 if grayscale else 3), np.uint8)
 
     def observation(self, observation) -> np.ndarray:
-        return to_frame(np.asarray(self.env.render()), self.size, self.grayscale)   # (H, W, 3) uint8 in
+        return to_frame(np.asarray(self.env.render()), self.size, self.grayscale, self.crop)   # (H, W, 3) uint8 in
 
 
-def pixel_wrappers(env: gym.Env, size: int, grayscale: bool, frame_stack: int) -> gym.Env:
-    """env -> observations (size, size, frame_stack·C) uint8: the last frame_stack frames, oldest first."""
+def pixel_wrappers(env: gym.Env, size: int, grayscale: bool, frame_stack: int,
+                   crop: tuple[float, float, float, float] | None = None) -> gym.Env:
+    """env -> observations (size, size, frame_stack·C) uint8: the last frame_stack frames, oldest first,
+    each the ``crop`` of the rendered frame (None: all of it)."""
     from gymnasium.wrappers import FrameStackObservation, TransformObservation
 
-    env = PixelObservation(env, size, grayscale)
+    env = PixelObservation(env, size, grayscale, crop)
     channels = 1 if grayscale else 3
     env = FrameStackObservation(env, frame_stack, padding_type="reset")        # (k, H, W, C), oldest first
     stacked = spaces.Box(0, 255, (size, size, frame_stack * channels), np.uint8)
