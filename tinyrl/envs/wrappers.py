@@ -1,7 +1,7 @@
 """Wrappers an ``EnvSpec`` puts around a gymnasium environment (gymnasium's own where they exist).
 
 Pixel observations (``EnvSpec(pixels=True)``, all made by ``pixel_wrappers``): ``PixelObservation``
-replaces the state by the rendered frame, grayscale and resized (``tinyrl.envs.pixels``); gymnasium's
+replaces the state by the rendered frame, cropped, grayscale and resized (``tinyrl.envs.pixels``); gymnasium's
 ``FrameStackObservation`` keeps the last k frames (after a reset, the first frame k times); gymnasium's
 ``TransformObservation`` lays them on the channel axis, (k, H, W, C) -> (H, W, k·C), oldest first, the
 layout ``tinyrl.conv`` and ``tinyrl.frame_buffer`` use. uint8 all the way.
