@@ -34,6 +34,8 @@ def main() -> None:
     args = parser.parse_args()
 
     policy = load_policy(args.run)
+    if "env_spec" not in policy.meta:
+        parser.error(f"{args.run} records no environment spec (a policy file from before pixels); nothing to show")
     spec = EnvSpec.from_dict(policy.meta["env_spec"])
     if not spec.pixels:
         parser.error(f"{args.run} is not a pixel policy (its environment spec has pixels=false)")
