@@ -25,27 +25,35 @@ from tinyrl.envs.pixels import crop_box  # noqa: E402
 from tinyrl.policy import load_policy, resolve_policy_path  # noqa: E402
 
 
-def main() -> None:
+def agent_view(path, step: int, seed: int):
+    """(spec, render, obs): a pixel policy's environment spec, and the render and the stacked frames it
+    reads after ``step`` greedy steps of the episode reset with ``seed``. A ValueError says what is wrong."""
+    policy = load_policy(path)
+    if "env_spec" not in policy.meta:
+        raise ValueError(f"{path} records no environment spec (a policy file from before pixels); nothing to show")
+    spec = EnvSpec.from_dict(policy.meta["env_spec"])
+    if not spec.pixels:
+        raise ValueError(f"{path} is not a pixel policy (its environment spec has pixels=false)")
+    env = make_env(spec)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(step):
+        obs, _, terminated, truncated, _ = env.step(policy(obs))
+        if terminated or truncated:
+            raise ValueError(f"the episode ended before step {step}; choose a smaller --step")
+    return spec, np.asarray(env.unwrapped.render()), obs      # the render the newest frame was made from
+
+
+def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path, help="a pixel run's folder or its policy .npz")
     parser.add_argument("--step", type=int, default=120, help="how many greedy steps before the picture")
     parser.add_argument("--seed", type=int, default=100, help="the episode's reset seed")
     parser.add_argument("--out", type=Path, required=True)
-    args = parser.parse_args()
-
-    policy = load_policy(args.run)
-    if "env_spec" not in policy.meta:
-        parser.error(f"{args.run} records no environment spec (a policy file from before pixels); nothing to show")
-    spec = EnvSpec.from_dict(policy.meta["env_spec"])
-    if not spec.pixels:
-        parser.error(f"{args.run} is not a pixel policy (its environment spec has pixels=false)")
-    env = make_env(spec)
-    obs, _ = env.reset(seed=args.seed)
-    for _ in range(args.step):
-        obs, _, terminated, truncated, _ = env.step(policy(obs))
-        if terminated or truncated:
-            parser.error(f"the episode ended before step {args.step}; choose a smaller --step")
-    render = np.asarray(env.unwrapped.render())             # the frame the newest stack entry was made from
+    args = parser.parse_args(argv)
+    try:
+        spec, render, obs = agent_view(args.run, args.step, args.seed)
+    except ValueError as e:
+        parser.error(str(e))
 
     k, c = spec.frame_stack, 1 if spec.grayscale else 3
     fig, axes = plt.subplots(1, k + 2, figsize=(2.6 * (k + 2) + 1.4, 3.0),
@@ -72,7 +80,8 @@ def main() -> None:
     fig.tight_layout()
     fig.savefig(args.out, dpi=120)
     print(f"wrote {args.out}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

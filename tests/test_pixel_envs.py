@@ -132,3 +132,37 @@ def test_exact_resume_of_a_pixel_episode():
     other = EnvRunner(make_env(spec), seed=0)
     assert other.load_state_dict(state)
     assert np.array_equal(other.obs, runner.obs) and other.obs.dtype == np.uint8
+
+
+def _results_script(name):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "results" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("run", ["td3-Pendulum-v1-pixels", "td3-BipedalWalker-v3-pixels"])
+def test_what_the_agent_sees_shows_the_frames_the_policy_reads(run, tmp_path):
+    """results/what_the_agent_sees.py on a committed pixel policy: the newest frame of the stack it shows
+    is the render beside it, cropped and resized by the policy's own spec; a state policy is refused."""
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "results" / run
+    if not (folder / "policy.npz").exists():
+        pytest.skip(f"no committed policy in results/{run}")
+    script = _results_script("what_the_agent_sees")
+    spec, render, obs = script.agent_view(folder, step=10, seed=100)
+    assert obs.shape == (spec.frame_size, spec.frame_size, spec.frame_stack) and obs.dtype == np.uint8
+    newest = to_frame(render, spec.frame_size, spec.grayscale, spec.crop)[..., 0].astype(int)
+    if spec.id == "Pendulum-v1":                     # its render has no state of its own: the same frame
+        np.testing.assert_array_equal(newest, obs[..., -1])
+    else:                                            # BipedalWalker draws its lidar on some renders only
+        assert np.abs(newest - obs[..., -1]).mean() < 1.0
+    out = tmp_path / "sees.png"
+    assert script.main([str(folder), "--step", "10", "--out", str(out)]) == 0 and out.stat().st_size > 10_000
+    with pytest.raises(ValueError, match="not a pixel policy|records no environment spec"):
+        script.agent_view(folder.parent / "td3-Pendulum-v1", step=1, seed=0)
