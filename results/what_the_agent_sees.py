@@ -22,6 +22,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from tinyrl.envs import EnvSpec, make_env  # noqa: E402
 from tinyrl.envs.pixels import crop_box  # noqa: E402
+from tinyrl.errors import TinyRLError  # noqa: E402
 from tinyrl.policy import load_policy, resolve_policy_path  # noqa: E402
 
 
@@ -35,12 +36,15 @@ def agent_view(path, step: int, seed: int):
     if not spec.pixels:
         raise ValueError(f"{path} is not a pixel policy (its environment spec has pixels=false)")
     env = make_env(spec)
-    obs, _ = env.reset(seed=seed)
-    for _ in range(step):
-        obs, _, terminated, truncated, _ = env.step(policy(obs))
-        if terminated or truncated:
-            raise ValueError(f"the episode ended before step {step}; choose a smaller --step")
-    return spec, np.asarray(env.unwrapped.render()), obs      # the render the newest frame was made from
+    try:
+        obs, _ = env.reset(seed=seed)
+        for _ in range(step):
+            obs, _, terminated, truncated, _ = env.step(policy(obs))
+            if terminated or truncated:
+                raise ValueError(f"the episode ended before step {step}; choose a smaller --step")
+        return spec, np.asarray(env.unwrapped.render()), obs  # the render the newest frame was made from
+    finally:
+        env.close()
 
 
 def main(argv=None) -> int:
@@ -50,9 +54,11 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=100, help="the episode's reset seed")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
+    if not args.out.parent.is_dir():
+        parser.error(f"--out {args.out}: there is no folder {args.out.parent}; make it first")
     try:
         spec, render, obs = agent_view(args.run, args.step, args.seed)
-    except ValueError as e:
+    except (ValueError, TinyRLError) as e:
         parser.error(str(e))
 
     k, c = spec.frame_stack, 1 if spec.grayscale else 3

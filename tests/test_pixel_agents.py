@@ -122,7 +122,7 @@ def test_a_state_run_has_no_encoder_and_a_pixel_run_has_one(tmp_path):
 
 PIXEL_AGENT = {"hidden": [16, 16], "start_steps": 150, "batch_size": 16, "encoder_channels": 4, "encoder_layers": 2,
                "encoder_features": 8, "random_shift": 1}
-PIXEL_ENV = {"pixels": True, "frame_size": 16, "frame_stack": 2}
+PIXEL_ENV = {"pixels": True, "frame_size": 16, "frame_stack": 2, "crop": (0.1, 0.9, 0.05, 0.95)}   # all recorded
 
 
 def test_a_pixel_run_trains_and_its_policy_file_acts_on_frames(tmp_path):

@@ -1,7 +1,7 @@
 """Pixel observations through the environment spec: the fields validated and recorded, the wrappers'
 frames (grayscale, area-resized, stacked oldest first, uint8), headless rendering of Pendulum and
-BipedalWalker, seeded episodes that repeat exactly, and the frame buffer rebuilding exactly the stacks
-the environment gave the agent."""
+BipedalWalker, a crop of the frame, seeded episodes that repeat exactly, the frame buffer rebuilding
+exactly the stacks the environment gave the agent, and results/what_the_agent_sees.py's figure."""
 
 import numpy as np
 import pytest
@@ -28,12 +28,15 @@ def test_a_crop_is_checked_recorded_and_keeps_its_part_of_the_frame():
     spec = EnvSpec.from_dict({"id": "BipedalWalker-v3", "pixels": True, "crop": [0.4, 0.85, 0, 0.4]})
     assert spec.crop == (0.4, 0.85, 0.0, 0.4) and EnvSpec.from_dict(spec.to_dict()) == spec
     assert EnvSpec.from_dict({"id": "Pendulum-v1"}).crop is None             # a config.json from before it
-    for bad, words in (([0.5, 0.4, 0, 1], "top < bottom"), ([0, 1, 0], "four fractions"), ("top", "four fractions"),
-                       ([0, 1, 0, True], "numbers"), ([0, 1.5, 0, 1], "bottom ≤ 1")):
+    for bad, words in (([0.5, 0.4, 0, 1], "got top 0.5 and bottom 0.4"), ([0, 1, 0], "four fractions"),
+                       ("top", "four fractions"), ([0, 1, 0, True], "finite numbers"),
+                       ([0, 1, 0.7, 0.2], "got left 0.7"), ([0, 1.5, 0, 1], "got top 0 and bottom 1.5"),
+                       ([0, 1, 0, float("nan")], "finite numbers")):
         with pytest.raises(ValueError, match=f"crop = .*{words}"):
             EnvSpec.from_dict({"id": "Pendulum-v1", "crop": bad})
     assert crop_box(400, 600, (0.4, 0.85, 0.0, 0.4)) == (slice(160, 340), slice(0, 240))
-    assert crop_box(10, 10, (0.5, 0.51, 0.0, 0.01)) == (slice(5, 6), slice(0, 1))      # never empty
+    assert crop_box(10, 10, (0.5, 0.51, 0.0, 0.01)) == (slice(5, 6), slice(0, 1))      # never empty,
+    assert crop_box(10, 10, (0.96, 1.0, 0.96, 1.0)) == (slice(9, 10), slice(9, 10))    # even at the edge
     rgb = np.random.default_rng(1).integers(0, 256, (400, 600, 3), dtype=np.uint8)
     np.testing.assert_array_equal(to_frame(rgb, 32, True, (0.4, 0.85, 0.0, 0.4)),
                                   to_frame(rgb[160:340, :240], 32, True))
@@ -164,5 +167,7 @@ def test_what_the_agent_sees_shows_the_frames_the_policy_reads(run, tmp_path):
         assert np.abs(newest - obs[..., -1]).mean() < 1.0
     out = tmp_path / "sees.png"
     assert script.main([str(folder), "--step", "10", "--out", str(out)]) == 0 and out.stat().st_size > 10_000
-    with pytest.raises(ValueError, match="not a pixel policy|records no environment spec"):
+    with pytest.raises(ValueError, match="not a pixel policy"):              # a state policy with its spec
+        script.agent_view(folder.parent / "sac-FetchPush-v4", step=1, seed=0)
+    with pytest.raises(ValueError, match="records no environment spec"):     # from before specs
         script.agent_view(folder.parent / "td3-Pendulum-v1", step=1, seed=0)

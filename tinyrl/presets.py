@@ -145,7 +145,7 @@ PIXEL_PRESETS: dict[tuple[str, str], dict[str, dict]] = {
     # with the Pendulum encoder and update above, on 32×32 frames of the part of the 600×400 render where
     # the walker is: rows 40–85 %, columns 0–40 % (the camera keeps the hull a fifth of the way across;
     # squeezed whole, the walker would be a few pixels). Five greedy episodes every 25k steps, as an
-    # episode from pixels costs a render and an encoder pass per step. Chosen for time (issue 21: about
+    # episode from pixels costs a render and an encoder pass per step. Chosen for time (a budget of about
     # three core-hours); results/td3-BipedalWalker-v3-pixels holds the run and what it scored.
     ("td3", "BipedalWalker-v3"): {
         "agent": dict(batch_size=128, update_every=2, encoder_channels=16, encoder_layers=3, random_shift=2),

@@ -70,7 +70,8 @@ def _add_train(sub) -> None:
     t.add_argument("--init-from", metavar="RUN", help="start from this run's trained networks (transfer, "
                    "e.g. a FetchReach run for FetchPush; shared inputs mapped by name)")
     t.add_argument("--env-set", action="append", metavar="KEY=VALUE",
-                   help="environment spec field (tinyrl.envs.EnvSpec), e.g. --env-set reward_min=-10")
+                   help="environment spec field (tinyrl.envs.EnvSpec), e.g. --env-set reward_min=-10, "
+                   "--env-set pixels=true, --env-set 'crop=[0.4,0.85,0,0.4]' (quoted: a list)")
     t.add_argument("--reward-min", type=float, help="training-only reward floor, the same as --env-set "
                    "reward_min=X (shaping; off unless the preset sets it: the TD3 walker presets use -10; "
                    "--env-set reward_min=null turns it off)")
@@ -121,7 +122,8 @@ def _add_sweep(sub) -> None:
     sw.add_argument("--set", action="append", metavar="KEY=VALUE", help="agent setting for every run")
     sw.add_argument("--run-set", action="append", metavar="KEY=VALUE", help="run setting for every run")
     sw.add_argument("--env-set", action="append", metavar="KEY=VALUE",
-                    help="environment spec field for every run, e.g. --env-set reward_min=-10")
+                    help="environment spec field for every run, e.g. --env-set reward_min=-10, "
+                    "--env-set 'crop=[0.4,0.85,0,0.4]' (quoted: a list)")
     sw.add_argument("--grid", action="append", metavar="KEY=V1,V2", help="one setting per value (agent or run "
                     "setting; several --grid: every combination), e.g. --grid tau=0.005,0.01")
     sw.add_argument("--steps", type=int, help="env steps of every run (default: the preset's)")

@@ -48,7 +48,7 @@ def crop_box(height: int, width: int, crop: tuple[float, float, float, float]) -
     """(top, bottom, left, right) fractions -> the rows and columns they keep of a (height, width) image:
     rows [round(top·H), round(bottom·H)), columns [round(left·W), round(right·W)), at least one of each."""
     top, bottom, left, right = crop
-    r0, c0 = round(top * height), round(left * width)
+    r0, c0 = min(round(top * height), height - 1), min(round(left * width), width - 1)   # a crop at the edge
     return (slice(r0, max(r0 + 1, round(bottom * height))), slice(c0, max(c0 + 1, round(right * width))))
 
 

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 from dataclasses import asdict, dataclass, field, replace
+from numbers import Real
 from typing import Any
 
 import numpy as np
@@ -28,14 +30,23 @@ from .observations import GOAL_KEYS
 
 def parse_crop(value) -> tuple[float, float, float, float]:
     """[top, bottom, left, right] -> a tuple of 4 floats, or a ValueError saying what is wrong with it."""
-    if isinstance(value, str) or not hasattr(value, "__len__") or len(value) != 4:
-        raise ValueError("it must be [top, bottom, left, right], four fractions of the frame, e.g. [0.4, 0.85, 0, 0.4]")
-    if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) for v in value):
-        raise ValueError("its four entries must be numbers, e.g. [0.4, 0.85, 0, 0.4]")
+    example = "e.g. [0.4, 0.85, 0, 0.4]"
+    if isinstance(value, (str, dict)) or not hasattr(value, "__len__") or len(value) != 4:
+        raise ValueError(f"it must be [top, bottom, left, right], four fractions of the frame, {example}")
+    def finite(v) -> bool:
+        try:
+            return isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v)
+        except OverflowError:                                  # an int too large for a float
+            return False
+
+    if not all(finite(v) for v in value):
+        raise ValueError(f"its four entries must be finite numbers, {example}")
     top, bottom, left, right = (float(v) for v in value)
-    if not (0.0 <= top < bottom <= 1.0 and 0.0 <= left < right <= 1.0):
-        raise ValueError("it needs 0 ≤ top < bottom ≤ 1 and 0 ≤ left < right ≤ 1 (fractions of the frame's "
-                         "height and width), e.g. [0.4, 0.85, 0, 0.4]")
+    for name, low, high in (("top", top, bottom), ("left", left, right)):
+        if not 0.0 <= low < high <= 1.0:
+            other = "bottom" if name == "top" else "right"
+            raise ValueError(f"it needs 0 ≤ {name} < {other} ≤ 1 (fractions of the frame), got {name} {low:g} and "
+                             f"{other} {high:g}; {example}")
     return top, bottom, left, right
 
 

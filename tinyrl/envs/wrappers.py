@@ -44,13 +44,14 @@ class RewardFloor(gym.Wrapper):
 
 
 class PixelObservation(gym.ObservationWrapper):
-    """The observation is the rendered frame, s = to_frame(env.render()): (size, size, C) uint8, C = 1
-    (grayscale) or 3. The environment must be made with render_mode="rgb_array".
+    """The observation is the rendered frame, s = to_frame(env.render(), crop): the crop (None: all of it)
+    resized to (size, size, C) uint8, C = 1 (grayscale) or 3. The environment must be made with
+    render_mode="rgb_array".
 
     Gymnasium's ``AddRenderObservation`` does the rendering part, but it learns the frame's shape by
     resetting (unseeded) and rendering in its constructor, and the runner makes a new environment for
     every Box2D episode (``runner.reset_keeps_state``). Here the shape is known without rendering: the
-    frame is resized to ``size`` anyway, so one wrapper renders, converts and resizes.
+    frame is resized to ``size`` anyway, so one wrapper renders, crops, converts and resizes.
 
     Rendering can have state of its own: BipedalWalker's ``render`` moves its lidar drawing on at each
     call, so whoever else renders the environment (a video recorder) changes the frames the agent sees.
