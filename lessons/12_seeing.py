@@ -637,6 +637,25 @@ else:
     print("skipped: no committed pixel policy yet (see above)")
 
 # %% [markdown]
+# ### The walker from pixels: what a frame does not show
+#
+# The same agent and encoder on BipedalWalker-v3 (`tinyrl train td3 --env BipedalWalker-v3 --env-set
+# pixels=true`) first needs a crop: the camera keeps the hull a fifth of the way across a 600 × 400
+# render, so squeezed whole the walker would be a few pixels of a 32 × 32 frame. The preset keeps rows
+# 40–85 % and columns 0–40 % (`EnvSpec.crop`), where the walker fills the frame
+# (`results/td3-BipedalWalker-v3-pixels/what_the_agent_sees.png`). Trained for 312k env steps (85
+# minutes), it learned to stand until the time limit, not to walk: −84.8 on 100 fresh episodes, where
+# random actions score −98 and the state-based TD3 walks past 290 by 140k. One reason, measured there:
+# in that crop the sky never changes and the ground has no texture, so how fast the walker moves is in
+# almost no pixel; only its legs tell. Pendulum's frames hold everything its state does; the walker's do not.
+#
+# **Question (what a frame must show).** Which entries of the walker's 24-number state can you read
+# from three stacked frames of the crop, and which not at all? What would you change in the framing?
+
+# %%
+reveal(12, "what a frame must show")
+
+# %% [markdown]
 # ## Exercise: im2col for a stride s
 #
 # Write `image_to_columns(x, kernel, stride)`, in place of the `raise` below: the matrix whose row

@@ -84,4 +84,14 @@ ANSWERS = {
         measured that passing the actor's gradient into a shared encoder made learning worse, and
         DrQ-v2 trains the encoder through the critic alone. The TD error is the signal tied to the
         environment's rewards: it says which parts of the image matter for the value of an action.""",
+    "what a frame must show": """Readable from the stack: the hull's angle and its angular velocity (the
+        hull's tilt and how it changes across the frames), the four joint angles and their speeds (the
+        legs' segments), and the two leg contacts (a foot on the ground line). Not readable at all: the
+        ten lidar distances (drawn on only some renders, and the ground ahead is outside the crop), and
+        the hull's horizontal and vertical velocity except through the legs: the camera follows the
+        hull, the crop's sky never changes and the ground has no texture, so nothing in the picture moves
+        when the walker does. The reward is mostly forward speed, so the critic has to infer the one
+        thing it is paid for. Keeping the clouds in the frame (they move at half the ground's speed), a
+        wider crop with the terrain's bumps, larger frames, or a longer stack would all put motion back
+        into pixels.""",
 }
