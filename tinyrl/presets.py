@@ -119,11 +119,16 @@ PRESETS.update({
     # here and α's lr 1e-3, α fell over 200k steps (1 → 0.007), the policy explored nearly uniformly until
     # then, and pushed: 0.90 on 100 fresh episodes at 280k, 0.94 at 314k
     # (results/attempts/sac-FetchPush-v4-s0-alpha-lr-1e-3). With
-    # α's lr 3e-3 (this preset) α falls three times as fast and Push comes 50k steps sooner: 0.90 at
-    # 230k, 0.93 at 250k, so 250k steps (results/sac-FetchPush-v4). Seed 1 reached only 0.77 at 250k
-    # (results/attempts/sac-FetchPush-v4-s1): one seed of two is ≥ 0.9 within 250k with this preset.
+    # α's lr 3e-3, α falls three times as fast and Push comes 50k steps sooner for seed 0 (0.90 at 230k,
+    # 0.93 at 250k: results/attempts/sac-FetchPush-v4-s0-alpha-lr-3e-3), but seeds 1, 2, 3 reach only
+    # 0.77, 0.82, 0.73 at 250k; α started at 0.05 instead cut the uniform exploration short and never
+    # pushed (0.07: results/attempts/sac-FetchPush-v4-s1-alpha-0.05). This preset: twice the gradient
+    # steps (80 per 800 env steps, τ per gradient step unchanged) with α's lr halved to 1.5e-3, so that
+    # α's steps per env step add up as with lr 3e-3. More learning per sample brings Push inside 200k:
+    # seeds 1, 2, 0 first ≥ 0.9 on 100 fresh episodes at 190k, 180k, 190k; 0.96, 0.97, 0.94 at 250k
+    # (results/sac-FetchPush-v4, results/attempts/sac-FetchPush-v4-utd2-s2, -s0).
     ("sac", "FetchPush-v4"): {"agent": dict(_PUSH, gamma=0.98, tau=0.00128, batch_size=2048, update_every=800,
-                                            gradient_steps=40, alpha_lr=3e-3),
+                                            gradient_steps=80, alpha_lr=1.5e-3),
                               "run": dict(_PUSH_RUN, steps=250_000)},
 })
 
