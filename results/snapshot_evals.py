@@ -54,7 +54,8 @@ def main(argv=None) -> int:
         score = success if success is not None else float(result.returns.mean())
         rows.append({"step": step, "success_rate": success, "mean": round(float(result.returns.mean()), 3),
                      "std": round(float(result.returns.std()), 3)})
-        first = step if first is None and score >= args.at_least else first
+        if first is None and score >= args.at_least:
+            first = step
         print(f"{step:>9}: success {success}, mean {result.returns.mean():.2f}", flush=True)
     record = {"command": "python results/snapshot_evals.py " + " ".join(sys.argv[1:] if argv is None else argv),
               "episodes": args.episodes, "seed": args.seed, "snapshots": rows,

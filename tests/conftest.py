@@ -42,3 +42,15 @@ def finished_tiny_run(folder):
                                  "log_every": 100})
     train(run, progress=False)
     return run
+
+
+def results_script(name: str):
+    """results/NAME.py imported as a module (the results folder is no package), for tests of its main()."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "results" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

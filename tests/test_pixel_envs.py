@@ -5,6 +5,7 @@ exactly the stacks the environment gave the agent, and results/what_the_agent_se
 
 import numpy as np
 import pytest
+from conftest import results_script
 
 from tinyrl.envs import EnvRunner, EnvSpec, make_env
 from tinyrl.envs.pixels import area_weights, crop_box, resize_area, to_frame
@@ -137,17 +138,6 @@ def test_exact_resume_of_a_pixel_episode():
     assert np.array_equal(other.obs, runner.obs) and other.obs.dtype == np.uint8
 
 
-def _results_script(name):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "results" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.parametrize("run", ["td3-Pendulum-v1-pixels", "td3-BipedalWalker-v3-pixels"])
 def test_what_the_agent_sees_shows_the_frames_the_policy_reads(run, tmp_path):
     """results/what_the_agent_sees.py on a committed pixel policy: the newest frame of the stack it shows
@@ -157,7 +147,7 @@ def test_what_the_agent_sees_shows_the_frames_the_policy_reads(run, tmp_path):
     folder = Path(__file__).resolve().parents[1] / "results" / run
     if not (folder / "policy.npz").exists():
         pytest.skip(f"no committed policy in results/{run}")
-    script = _results_script("what_the_agent_sees")
+    script = results_script("what_the_agent_sees")
     spec, render, obs = script.agent_view(folder, step=10, seed=100)
     assert obs.shape == (spec.frame_size, spec.frame_size, spec.frame_stack) and obs.dtype == np.uint8
     newest = to_frame(render, spec.frame_size, spec.grayscale, spec.crop)[..., 0].astype(int)

@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import results_script
 
 from tinyrl.errors import TinyRLError
 from tinyrl.evaluate import evaluate
@@ -208,16 +209,13 @@ def test_a_trained_walker_is_recorded_as_tinyrl_eval_runs_it():
 
 def test_the_falls_script_writes_its_figure_and_every_episode(tmp_path):
     """results/hardcore_falls.py end to end on a committed Hardcore policy, 2 episodes."""
-    import importlib.util
     import json
 
     root = Path(__file__).resolve().parents[1]
     found = sorted(root.glob(f"results/**/td3-{ENV_ID}*/best_policy.npz"))
     if not found:
         pytest.skip(f"no committed {ENV_ID} policy")
-    spec = importlib.util.spec_from_file_location("hardcore_falls", root / "results" / "hardcore_falls.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = results_script("hardcore_falls")
     out, records = tmp_path / "falls.png", tmp_path / "falls.json"
     assert script.main([str(found[0]), str(found[0]), "--labels", "a", "b", "--episodes", "2", "--seed", "3",
                         "--out", str(out), "--json", str(records)]) == 0

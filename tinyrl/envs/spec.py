@@ -28,18 +28,20 @@ from ..settings import FLAG, TEXT, Valid, check_values, integer, number
 from .observations import GOAL_KEYS
 
 
+def _finite(v) -> bool:
+    """A real number (not a bool) that a float holds finitely."""
+    try:
+        return isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v)
+    except OverflowError:                                      # an int too large for a float
+        return False
+
+
 def parse_crop(value) -> tuple[float, float, float, float]:
     """[top, bottom, left, right] -> a tuple of 4 floats, or a ValueError saying what is wrong with it."""
     example = "e.g. [0.4, 0.85, 0, 0.4]"
     if isinstance(value, (str, dict)) or not hasattr(value, "__len__") or len(value) != 4:
         raise ValueError(f"it must be [top, bottom, left, right], four fractions of the frame, {example}")
-    def finite(v) -> bool:
-        try:
-            return isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v)
-        except OverflowError:                                  # an int too large for a float
-            return False
-
-    if not all(finite(v) for v in value):
+    if not all(_finite(v) for v in value):
         raise ValueError(f"its four entries must be finite numbers, {example}")
     top, bottom, left, right = (float(v) for v in value)
     for name, low, high in (("top", top, bottom), ("left", left, right)):
