@@ -100,6 +100,8 @@ CASES = [
     (PENDULUM + ["--set", "encoder_channels=0"], 2, "encoder_channels = 0"),
     (PENDULUM + ["--env-set", "id=MountainCarContinuous-v0"], 2, "the environment id is the run's --env"),
     (PENDULUM + ["--env-set", "kwargs=[1]"], 2, "invalid setting kwargs = [1]"),
+    (PENDULUM + ["--set", "tau=1" + "0" * 400], 2, "it must be a number"),        # too large for a float
+    (PENDULUM + ["--env-set", "pixels=true", "--env-set", "crop=[0.5,0.4,0,1]"], 2, "got top 0.5 and bottom 0.4"),
     (["train", "sac", "--env", "Pendulum-v1", "--set", "alpha=0"], 2, "alpha = 0"),
     (["train", "sac", "--env", "Pendulum-v1", "--set", "log_std_min=3"], 2, "log_std_min = 3.0"),
     (["train", "sac", "--env", "Pendulum-v1", "--set", "policy_delay=2"], 2, "unknown SACConfig settings"),

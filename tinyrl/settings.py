@@ -84,7 +84,10 @@ class Valid:
 
     def _convert(self, v):
         if self.kind in ("int", "float"):
-            if isinstance(v, bool) or not isinstance(v, Real) or not math.isfinite(v):
+            try:
+                if isinstance(v, bool) or not isinstance(v, Real) or not math.isfinite(v):
+                    return _BAD
+            except OverflowError:                             # an int too large for a float
                 return _BAD
             if self.kind == "int":
                 if not (isinstance(v, Integral) or float(v).is_integer()):
