@@ -1,7 +1,7 @@
 """Environments: the spec of one, making it, what its observations look like, and stepping it for an agent.
 
     spec.py          ``EnvSpec`` (id, make arguments, wrappers; recorded in config.json) and ``make_env``
-    wrappers.py      the wrappers a spec adds (training-only reward shaping; pixel observations)
+    wrappers.py      the wrappers a spec adds (action repeat; training-only reward shaping; pixel observations)
     pixels.py        a rendered frame -> grayscale, resized, uint8 (NumPy only)
     observations.py  the parts of an observation, their sizes, and the flat float32 vector the networks read
     runner.py        ``EnvRunner``: act, step, s ← s′, resets, episode returns, exact resume

@@ -78,11 +78,17 @@ class EnvSpec:
     fractions of its height and width (``pixels.crop_box``); None: the whole frame. BipedalWalker's camera
     keeps the hull a fifth of the way across a 600×400 frame, so the walker fills a few percent of it:
     (0.4, 0.85, 0.0, 0.4) keeps the 240×180 pixels around it."""
+    action_repeat: int = 1
+    """Each action the agent takes is applied this many times, the rewards summed (``wrappers.ActionRepeat``),
+    in training and evaluation alike: an agent step is ``action_repeat`` environment steps, and a pixel agent
+    sees every ``action_repeat``-th frame, so that the motion between its stacked frames is that many times
+    larger. 1 (default): none. DrQ-v2 repeats each action twice (arXiv:2107.09645); PlaNet measured 2–8 per
+    task (Hafner et al. 2019, arXiv:1811.04551). A time limit still counts environment steps."""
 
     # The type and range of every field above (see tinyrl.settings.Valid).
     VALID = {"id": TEXT, "kwargs": Valid("kwargs"), "reward_min": number(nullable=True), "pixels": FLAG,
              "frame_size": integer(8, 512), "grayscale": FLAG, "frame_stack": integer(1, 16),
-             "crop": Valid("parsed", parse=parse_crop, nullable=True,
+             "action_repeat": integer(1, 100), "crop": Valid("parsed", parse=parse_crop, nullable=True,
                            what="[top, bottom, left, right], fractions with 0 ≤ top < bottom ≤ 1 and "
                                 "0 ≤ left < right ≤ 1")}
 
@@ -160,6 +166,10 @@ def make_env(spec: EnvSpec | str, *, training: bool = False, **make_kwargs):
         raise TinyRLError(f"cannot make environment '{env_id}': {e}") from None
     except Exception as e:          # the environment's own constructor failed: third-party code
         raise TinyRLError(f"cannot make environment '{env_id}': {type(e).__name__}: {e}") from None
+    if spec.action_repeat > 1:          # inside the pixel wrappers: one frame per agent step, not per env step
+        from .wrappers import ActionRepeat
+
+        env = ActionRepeat(env, spec.action_repeat)
     if spec.pixels:
         from .wrappers import pixel_wrappers
 

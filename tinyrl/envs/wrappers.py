@@ -6,6 +6,8 @@ replaces the state by the rendered frame, cropped, grayscale and resized (``tiny
 ``TransformObservation`` lays them on the channel axis, (k, H, W, C) -> (H, W, k·C), oldest first, the
 layout ``tinyrl.conv`` and ``tinyrl.frame_buffer`` use. uint8 all the way.
 
+``ActionRepeat`` applies each action k times (``EnvSpec.action_repeat``), for training and evaluation.
+
 Training-only wrappers change what the agent learns from, never what is measured: ``EnvSpec.make_env``
 adds them only with ``training=True``, so evaluation, recording and baselines always see the
 environment's own rewards. Each keeps the unshaped reward in ``info[UNSHAPED_REWARD]``, which the runner
@@ -41,6 +43,28 @@ class RewardFloor(gym.Wrapper):
         info = dict(info)
         info[UNSHAPED_REWARD] = float(reward)
         return obs, max(float(reward), self.reward_min), terminated, truncated, info
+
+
+class ActionRepeat(gym.Wrapper):
+    """One agent step is ``repeat`` environment steps with the same action: r = r₁ + … + r_k, and the step
+    ends early when the episode does (terminated or truncated), so a fall or a time limit is never stepped
+    past. The observation and info are the last step's. Made by ``make_env`` for ``EnvSpec.action_repeat``,
+    inside the pixel wrappers, so only the last of the k steps is rendered."""
+
+    def __init__(self, env: gym.Env, repeat: int) -> None:
+        super().__init__(env)
+        if int(repeat) < 1:
+            raise ValueError(f"action_repeat must be at least 1, got {repeat}")
+        self.repeat = int(repeat)
+
+    def step(self, action):
+        total = 0.0
+        for _ in range(self.repeat):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            total += float(reward)
+            if terminated or truncated:
+                break
+        return obs, total, terminated, truncated, info
 
 
 class PixelObservation(gym.ObservationWrapper):
