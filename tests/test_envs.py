@@ -1,8 +1,10 @@
 """The environment spec: validated like every setting, training wrappers for training only, and the
 returns the runner logs always the environment's own."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium import spaces
 
 from tinyrl.envs import UNSHAPED_REWARD, EnvRunner, EnvSpec, make_env
 from tinyrl.errors import TinyRLError
@@ -23,6 +25,7 @@ def test_spec_round_trips_through_its_dict_and_fills_defaults():
     ({"id": "Pendulum-v1", "kwargs": [1, 2]}, "kwargs"),
     ({"id": "Pendulum-v1", "kwargs": {"": 1}}, "kwargs"),
     ({"id": "Pendulum-v1", "frames": 3}, r"unknown environment settings \['frames'\]"),
+    ({"id": "Pendulum-v1", "crop": [0, 1, 0, 1]}, "pixel observations only: add pixels=true"),
 ])
 def test_a_bad_spec_is_one_line_naming_what_is_wrong(values, words):
     with pytest.raises(ValueError, match=words) as e:
@@ -112,3 +115,62 @@ def test_a_policy_file_records_its_environment_and_eval_record_and_sweep_eval_us
 
     with Image.open(record(run, tmp_path / "episode.gif")) as gif:
         assert gif.n_frames == 51                                             # the first frame and 50 steps
+
+
+class FallsAtStep3(gym.Env):
+    """Two numbers observed, the step count as reward, and a termination at step 3."""
+
+    observation_space = spaces.Box(-1, 1, (2,), np.float32)
+    action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.full(2, self.t / 10, np.float32), float(self.t), self.t == 3, False, {}
+
+
+def test_action_repeat_sums_the_rewards_and_stops_where_the_episode_ends():
+    """Pendulum with a 7-step limit and each action applied twice: 4 agent steps (2 + 2 + 2 + 1), the
+    rewards those of the 7 env steps summed in pairs; a termination inside a repeat ends it there."""
+    from tinyrl.envs.wrappers import ActionRepeat
+
+    actions = np.linspace(-2, 2, 7, dtype=np.float32)[:, None]
+    plain = make_env(EnvSpec("Pendulum-v1", kwargs={"max_episode_steps": 7}))
+    plain.reset(seed=3)
+    rewards = [plain.step(actions[(i // 2) * 2])[1] for i in range(7)]          # the same action twice
+    repeated = make_env(EnvSpec("Pendulum-v1", kwargs={"max_episode_steps": 7}, action_repeat=2))
+    repeated.reset(seed=3)
+    got, ends = [], []
+    for i in range(4):
+        _, reward, terminated, truncated, _ = repeated.step(actions[2 * i])
+        got.append(reward)
+        ends.append(terminated or truncated)
+    np.testing.assert_allclose(got, [sum(rewards[j:j + 2]) for j in range(0, 7, 2)], rtol=1e-6)
+    assert ends == [False, False, False, True]
+
+    falls = ActionRepeat(FallsAtStep3(), 2)
+    falls.reset(seed=0)
+    assert falls.step(np.zeros(1))[1:3] == (1.0 + 2.0, False)
+    obs, reward, terminated, *_ = falls.step(np.zeros(1))
+    assert (reward, terminated) == (3.0, True) and obs[0] == np.float32(0.3)    # step 4 never taken
+    with pytest.raises(ValueError, match="action_repeat"):
+        EnvSpec.from_dict({"id": "Pendulum-v1", "action_repeat": 0})
+
+
+def test_with_action_repeat_a_pixel_agent_sees_every_kth_frame():
+    """Repeat 2: after two agent steps the stacked frames are those an unrepeated env shows after env steps
+    0, 2 and 4 (oldest first) — the motion between them twice as large — and the last equals its 4th."""
+    spec = EnvSpec("Pendulum-v1", pixels=True, frame_size=16)
+    plain, repeated = make_env(spec), make_env(spec.replace(action_repeat=2))
+    a = np.array([1.5], np.float32)
+    frames = [plain.reset(seed=1)[0][..., -1]] + [plain.step(a)[0][..., -1] for _ in range(4)]
+    repeated.reset(seed=1)
+    repeated.step(a)
+    stack = repeated.step(a)[0]
+    for i, env_step in enumerate((0, 2, 4)):
+        np.testing.assert_array_equal(stack[..., i], frames[env_step])
+    assert not np.array_equal(frames[0], frames[4])                       # something moved

@@ -122,7 +122,8 @@ def test_a_state_run_has_no_encoder_and_a_pixel_run_has_one(tmp_path):
 
 PIXEL_AGENT = {"hidden": [16, 16], "start_steps": 150, "batch_size": 16, "encoder_channels": 4, "encoder_layers": 2,
                "encoder_features": 8, "random_shift": 1}
-PIXEL_ENV = {"pixels": True, "frame_size": 16, "frame_stack": 2, "crop": (0.1, 0.9, 0.05, 0.95)}   # all recorded
+PIXEL_ENV = {"pixels": True, "frame_size": 16, "frame_stack": 2, "crop": (0.1, 0.9, 0.05, 0.95),   # all recorded
+             "action_repeat": 2}
 
 
 def test_a_pixel_run_trains_and_its_policy_file_acts_on_frames(tmp_path):
@@ -133,6 +134,8 @@ def test_a_pixel_run_trains_and_its_policy_file_acts_on_frames(tmp_path):
     assert summary["step"] == 300
     policy = tinyrl.load_policy(run)
     assert policy.encoder is not None and policy.meta["env_spec"]["pixels"]
+    assert policy.meta["env_spec"]["action_repeat"] == 2
+    assert {line.split(",")[2] for line in (run / "episodes.csv").read_text().splitlines()[1:]} == {"100"}   # 200 / 2
     _, agent = build(RunConfig(algo="td3", env=EnvSpec("Pendulum-v1", **PIXEL_ENV), buffer_size=1000), PIXEL_AGENT)
     frames = np.random.default_rng(0).integers(0, 256, (3, 16, 16, 2), dtype=np.uint8)
     assert policy(frames).shape == (3, 1) and policy(frames[0]).shape == (1,)

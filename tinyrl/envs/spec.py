@@ -92,6 +92,11 @@ class EnvSpec:
                            what="[top, bottom, left, right], fractions with 0 ≤ top < bottom ≤ 1 and "
                                 "0 ≤ left < right ≤ 1")}
 
+    def __post_init__(self) -> None:
+        if self.crop is not None and not self.pixels:      # else it would be recorded and silently unused
+            raise ValueError("crop is a part of the rendered frame, for pixel observations only: add pixels=true "
+                             "(--env-set pixels=true) or drop the crop")
+
     @classmethod
     def from_dict(cls, values: dict) -> EnvSpec:
         """A spec from config.json's dict (each field checked against ``VALID``; a ValueError names the
