@@ -161,3 +161,24 @@ def test_what_the_agent_sees_shows_the_frames_the_policy_reads(run, tmp_path):
         script.agent_view(folder.parent / "sac-FetchPush-v4", step=1, seed=0)
     with pytest.raises(ValueError, match="records no environment spec"):     # from before specs
         script.agent_view(folder.parent / "td3-Pendulum-v1", step=1, seed=0)
+
+
+def test_frame_motion_measures_the_change_a_walk_makes_in_the_frames(capsys):
+    """results/frame_motion.py on the committed state walker: the frames are the crop's, a larger gap
+    shows more change in the ground's rows, rows that show nothing show 0; a pixel policy is refused."""
+    from pathlib import Path
+
+    results = Path(__file__).resolve().parents[1] / "results"
+    if not (results / "td3-BipedalWalker-v3" / "policy.npz").exists():
+        pytest.skip("no committed state walker")
+    script = results_script("frame_motion")
+    frames, speeds = script.walk_frames(results / "td3-BipedalWalker-v3", 60, 100, 16, (0.4, 0.85, 0.0, 0.4))
+    assert frames.shape == (60, 16, 16) and speeds.shape == (60,) and 0 <= frames.min() <= frames.max() <= 255
+    one, two = script.motion_by_row(frames[20:], 2, 3), script.motion_by_row(frames[20:], 4, 3)
+    assert one.shape == (16,) and two.max() > one.max() > 0.5 and one[:4].max() == 0.0   # the sky: still
+    assert script.main([str(results / "td3-BipedalWalker-v3"), "--steps", "40", "--skip", "10", "--size", "16"]) == 0
+    assert "gap 4: largest row" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="pixel policy"):
+        script.walk_frames(results / "td3-BipedalWalker-v3-pixels", 5, 0, 16, None)
+    with pytest.raises(SystemExit):
+        script.main([str(results / "td3-BipedalWalker-v3"), "--crop", "[0.5, 0.4, 0, 1]"])

@@ -469,7 +469,7 @@ def test_the_environment_spec_is_recorded_and_the_preset_floor_can_be_turned_off
     assert json.loads((walker / "config.json").read_text())["run"]["env"] == {
         "id": "BipedalWalker-v3", "kwargs": {}, "reward_min": -10.0,
         "pixels": False, "frame_size": 84, "grayscale": True, "frame_stack": 3,
-        "crop": None, "action_repeat": 1}                                                              # every field, defaults too
+        "crop": None, "action_repeat": 1}                                          # every field, defaults too
     unshaped = new_run("td3", "BipedalWalker-v3", tmp_path / "unshaped", env_overrides={"reward_min": None})
     assert json.loads((unshaped / "config.json").read_text())["run"]["env"]["reward_min"] is None
     with pytest.raises(TinyRLError, match="--env-set reward_min="):

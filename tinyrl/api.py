@@ -108,8 +108,9 @@ class Model:
     ``tinyrl.envs.EnvSpec`` or an environment object (see the module's docstring); ``settings`` are any
     agent setting (``tinyrl.agents``: hidden, actor_lr, start_steps, …), run setting (``tinyrl.train.RunConfig``:
     steps, eval_every, buffer_size, stop_at, …) or environment setting (``tinyrl.envs.EnvSpec``: kwargs,
-    reward_min, action_repeat, and for pixels pixels, frame_size, grayscale, frame_stack, crop). Every one is checked, and the agent built, here; the run folder is made by the first
-    ``learn``. Before it, ``predict`` acts with the untrained networks the run starts from.
+    reward_min, action_repeat, and for pixels pixels, frame_size, grayscale, frame_stack, crop). Every one is
+    checked, and the agent built, here; the run folder is made by the first ``learn``. Before it, ``predict``
+    acts with the untrained networks the run starts from.
     """
 
     algo = ""

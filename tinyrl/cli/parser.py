@@ -71,7 +71,8 @@ def _add_train(sub) -> None:
                    "e.g. a FetchReach run for FetchPush; shared inputs mapped by name)")
     t.add_argument("--env-set", action="append", metavar="KEY=VALUE",
                    help="environment spec field (tinyrl.envs.EnvSpec), e.g. --env-set reward_min=-10, "
-                   "--env-set pixels=true, --env-set 'crop=[0.4,0.85,0,0.4]' (quoted: a list), --env-set action_repeat=2")
+                   "--env-set pixels=true, --env-set 'crop=[0.4,0.85,0,0.4]' (quoted: a list), "
+                   "--env-set action_repeat=2")
     t.add_argument("--reward-min", type=float, help="training-only reward floor, the same as --env-set "
                    "reward_min=X (shaping; off unless the preset sets it: the TD3 walker presets use -10; "
                    "--env-set reward_min=null turns it off)")
