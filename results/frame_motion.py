@@ -16,10 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from tinyrl.envs import EnvSpec, make_env
+from tinyrl.envs import make_env
 from tinyrl.envs.pixels import to_frame
 from tinyrl.envs.spec import parse_crop
 from tinyrl.errors import TinyRLError
+from tinyrl.evaluate import policy_env
 from tinyrl.policy import load_policy
 
 
@@ -27,10 +28,10 @@ def walk_frames(path, steps: int, seed: int, size: int, crop) -> tuple[np.ndarra
     """(frames (T, size, size) int, forward speeds (T,)): a state policy's greedy episode reset with ``seed``,
     each step's render made into a grayscale frame of ``crop``; the speed is the observation's hull vel.x."""
     policy = load_policy(path)
-    spec = EnvSpec.from_dict(policy.meta["env_spec"]) if "env_spec" in policy.meta else EnvSpec(policy.meta["env"])
+    spec = policy_env(policy)
     if spec.pixels:
         raise ValueError(f"{path} is a pixel policy; this needs a state policy to walk the walker")
-    env = make_env(spec.without_training_wrappers(), render_mode="rgb_array")
+    env = make_env(spec, render_mode="rgb_array")
     frames, speeds = [], []
     try:
         obs, _ = env.reset(seed=seed)

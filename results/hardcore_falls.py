@@ -31,7 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from tinyrl.envs import make_env
 from tinyrl.errors import TinyRLError
+from tinyrl.evaluate import policy_env
 from tinyrl.machine import fingerprint
 from tinyrl.policy import load_policy, policy_sha256
 from tinyrl.terrain import AFTER, BEFORE, ENV_ID, FLAT, KINDS, fall_rates, finish_x, record_episodes
@@ -45,8 +47,12 @@ def run_policy(path: str, label: str, episodes: int, seed: int, before: float, a
     policy = load_policy(path)
     if policy.obs_dim != 24 or policy.act_dim != 4:
         raise TinyRLError(f"{path} is a policy for {policy.meta['env']}, not a BipedalWalker policy")
+    env = make_env(policy_env(policy, ENV_ID))              # Hardcore, with the policy's own action repeat
     start = time.perf_counter()
-    records = record_episodes(policy, episodes, seed, before=before, after=after)
+    try:
+        records = record_episodes(policy, episodes, seed, env=env, before=before, after=after)
+    finally:
+        env.close()
     seconds = time.perf_counter() - start
     returns = np.array([r["return"] for r in records])
     outcomes = [r["outcome"] for r in records]

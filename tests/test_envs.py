@@ -163,7 +163,7 @@ def test_action_repeat_sums_the_rewards_and_stops_where_the_episode_ends():
 
 def test_with_action_repeat_a_pixel_agent_sees_every_kth_frame():
     """Repeat 2: after two agent steps the stacked frames are those an unrepeated env shows after env steps
-    0, 2 and 4 (oldest first) — the motion between them twice as large — and the last equals its 4th."""
+    0, 2 and 4 (oldest first): the motion between them twice as large."""
     spec = EnvSpec("Pendulum-v1", pixels=True, frame_size=16)
     plain, repeated = make_env(spec), make_env(spec.replace(action_repeat=2))
     a = np.array([1.5], np.float32)
@@ -174,3 +174,44 @@ def test_with_action_repeat_a_pixel_agent_sees_every_kth_frame():
     for i, env_step in enumerate((0, 2, 4)):
         np.testing.assert_array_equal(stack[..., i], frames[env_step])
     assert not np.array_equal(frames[0], frames[4])                       # something moved
+
+
+def test_the_floor_is_of_a_repeated_steps_sum_and_a_frame_is_rendered_once_per_agent_step(monkeypatch):
+    """With a repeat of 2 inside the training floor: the floor is of the pair's summed reward, the unshaped
+    sum is logged, and a pixel env renders once per agent step, not once per env step."""
+    spec = EnvSpec("Pendulum-v1", kwargs={"max_episode_steps": 10}, action_repeat=2)
+    floored = make_env(spec.replace(reward_min=-3.0), training=True)
+    true = make_env(spec)
+    floored.reset(seed=4)
+    true.reset(seed=4)
+    for _ in range(5):
+        _, r, *_, info = floored.step(np.ones(1, np.float32))
+        r_true = true.step(np.ones(1, np.float32))[1]
+        assert info[UNSHAPED_REWARD] == pytest.approx(r_true) and r == max(r_true, -3.0)
+    assert r_true < -3.0 < -1.6                                   # each env step's reward is above −3, their sum not
+    pixels = make_env(EnvSpec("Pendulum-v1", pixels=True, frame_size=8, action_repeat=3))
+    renders, pendulum = [], type(pixels.unwrapped)
+    original = pendulum.render
+    monkeypatch.setattr(pendulum, "render", lambda self: renders.append(1) or original(self))
+    pixels.reset(seed=0)
+    before = len(renders)
+    for _ in range(4):
+        pixels.step(np.zeros(1, np.float32))
+    assert len(renders) - before == 4
+
+
+def test_an_action_repeat_is_kept_by_eval_with_env_and_refused_by_her(tmp_path):
+    """A policy file's repeat is how it acts: ``--env`` keeps it. HER, which recomputes one env step's reward,
+    refuses a repeat in one line (as analyze does, which steps the simulator once per action)."""
+    from types import SimpleNamespace
+
+    from tinyrl.evaluate import policy_env
+    from tinyrl.train import new_run
+
+    policy = SimpleNamespace(meta={"env": "Pendulum-v1",
+                                   "env_spec": EnvSpec("Pendulum-v1", action_repeat=2).to_dict()})
+    assert policy_env(policy).action_repeat == policy_env(policy, "Pendulum-v1").action_repeat == 2
+    assert policy_env(SimpleNamespace(meta={"env": "Pendulum-v1"}), "Pendulum-v1") == EnvSpec("Pendulum-v1")
+    with pytest.raises(TinyRLError, match="action_repeat = 2: HER recomputes") as e:
+        new_run("td3", "FetchReach-v4", tmp_path / "her", env_overrides={"action_repeat": 2})
+    assert "\n" not in str(e.value) and not (tmp_path / "her").exists()

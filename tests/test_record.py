@@ -38,6 +38,10 @@ def test_episodes_every_and_fps(tmp_path):
     assert duration == 70                          # 30 fps / 2 = 15 fps: 1/15 s ≈ 7/100 s
     _, _, duration = frames_of(record(PENDULUM, tmp_path / "q.gif", max_steps=3, scale=0.1, fps=10))
     assert duration == 100
+    repeating = load_policy(PENDULUM)                 # a policy that acts every 2nd env step: a frame per action
+    repeating.meta["env_spec"] = {"id": "Pendulum-v1", "action_repeat": 2}
+    n, _, duration = frames_of(record(repeating, tmp_path / "r.gif", max_steps=4, scale=0.1))
+    assert (n, duration) == (5, 70)                    # still real time: 30 fps / 2
 
 
 def test_png_strip_of_the_walker_and_a_loaded_policy(tmp_path):

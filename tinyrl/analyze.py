@@ -88,6 +88,9 @@ def analyze(run_dir, out=None, episodes: int = 100, seed: int = 100, horizon: in
     agent, env, run = load_agent(run_dir)
     if not is_goal_env(env) or not hasattr(env.unwrapped, "data"):
         raise TinyRLError(f"tinyrl analyze reads goal tasks simulated in MuJoCo (Fetch); {run.env.id} is not one")
+    if run.env.action_repeat != 1:
+        raise TinyRLError(f"tinyrl analyze steps the simulator once per action; this run repeats each action "
+                          f"{run.env.action_repeat} times (action_repeat), which it does not follow")
     out = Path(out or Path(run_dir) / "analysis")
     out.mkdir(parents=True, exist_ok=True)
     threshold = float(getattr(env.unwrapped, "distance_threshold", 0.05))

@@ -113,13 +113,15 @@ def agent_policy(agent, env):
 
 def policy_env(policy, env_id: str | None = None) -> EnvSpec:
     """The environment to run a policy file in: ``env_id`` when one is asked for (gymnasium's own, as
-    registered), else the spec the file records (its make arguments and observation transform; training
+    registered, with the file's action repeat: how often the policy acts is the policy's, not the
+    environment's), else the spec the file records (its make arguments and observation transform; training
     wrappers never), else, for files written before policies recorded it, the bare id it was trained on."""
+    recorded = policy.meta.get("env_spec")
+    spec = EnvSpec.from_dict(recorded).without_training_wrappers() if isinstance(recorded, dict) else None
     if env_id:
-        return EnvSpec.of(env_id)
-    if isinstance(policy.meta.get("env_spec"), dict):
-        return EnvSpec.from_dict(policy.meta["env_spec"]).without_training_wrappers()
-    return EnvSpec.of(policy.meta["env"])
+        asked = EnvSpec.of(env_id)
+        return asked.replace(action_repeat=spec.action_repeat) if spec is not None else asked
+    return spec if spec is not None else EnvSpec.of(policy.meta["env"])
 
 
 def eval_policy_path(path, env_id: str | None, episodes: int, seed: int, stop=None,

@@ -55,7 +55,8 @@ def record(policy_or_run, out, episodes: int = 1, seed: int = 0, fps: float | No
     out            ``.gif``: every kept frame, animated;  ``.png``: a strip of STRIP_FRAMES evenly
                    spaced frames, side by side
     episodes       episodes to record, one after the other (episode i reset with seed + i)
-    fps            GIF frames per second; default: the environment's render_fps / every (real time)
+    fps            GIF frames per second; default: the environment's render_fps / (every · action_repeat),
+                   real time (a frame is rendered once per action, ``action_repeat`` env steps)
     env_id         environment id; default: the one the policy was trained on
     max_steps      stop each episode after this many steps (default: at its end or time limit)
     every          keep every ``every``-th frame (a smaller GIF; BipedalWalker episodes last up to 1,600 steps)
@@ -104,7 +105,7 @@ def record(policy_or_run, out, episodes: int = 1, seed: int = 0, fps: float | No
         render_fps = float(env.metadata.get("render_fps") or 30)
     finally:
         env.close()
-    fps = fps if fps is not None else render_fps / int(every)
+    fps = fps if fps is not None else render_fps / (int(every) * spec.action_repeat)
     _write(frames, out, kind, fps)
     return out
 

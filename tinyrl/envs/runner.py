@@ -35,7 +35,8 @@ class ActionScaler:
 
 
 class Step(NamedTuple):
-    """What one env step returns to the agent: r, s′ and why the episode ended, if it did.
+    """What one agent step returns to the agent (one env step, or ``EnvSpec.action_repeat`` of them): r, s′ and
+    why the episode ended, if it did.
 
     terminated  the MDP ended at s′ (the walker fell): the target does not bootstrap, y = r.
     truncated   a time limit cut the episode at s′: s′ is an ordinary state and the target bootstraps.

@@ -83,7 +83,9 @@ class EnvSpec:
     in training and evaluation alike: an agent step is ``action_repeat`` environment steps, and a pixel agent
     sees every ``action_repeat``-th frame, so that the motion between its stacked frames is that many times
     larger. 1 (default): none. DrQ-v2 repeats each action twice (arXiv:2107.09645); PlaNet measured 2–8 per
-    task (Hafner et al. 2019, arXiv:1811.04551). A time limit still counts environment steps."""
+    task (Hafner et al. 2019, arXiv:1811.04551). Every count a run keeps (steps, start_steps, eval_every,
+    episode lengths, steps/s) is then of agent steps, k env steps each; only the time limit counts env steps
+    (the walker's 1,600 are 800 agent steps at k = 2)."""
 
     # The type and range of every field above (see tinyrl.settings.Valid).
     VALID = {"id": TEXT, "kwargs": Valid("kwargs"), "reward_min": number(nullable=True), "pixels": FLAG,
@@ -171,7 +173,7 @@ def make_env(spec: EnvSpec | str, *, training: bool = False, **make_kwargs):
         raise TinyRLError(f"cannot make environment '{env_id}': {e}") from None
     except Exception as e:          # the environment's own constructor failed: third-party code
         raise TinyRLError(f"cannot make environment '{env_id}': {type(e).__name__}: {e}") from None
-    if spec.action_repeat > 1:          # inside the pixel wrappers: one frame per agent step, not per env step
+    if spec.action_repeat != 1:         # inside the pixel wrappers: one frame per agent step, not per env step
         from .wrappers import ActionRepeat
 
         env = ActionRepeat(env, spec.action_repeat)

@@ -32,6 +32,7 @@ class RewardFloor(gym.Wrapper):
     BipedalWalker's fall costs −100, about as much as a whole walk earns; with that penalty two of five
     TD3 seeds learned to stand still (results/sweep-td3-BipedalWalker-v3, README). Floored at −10, a fall
     still ends the episode (no more reward), but one bad step no longer outweighs everything learned.
+    With ``ActionRepeat`` inside it, the floor is of an agent step's summed reward, max(r₁ + … + r_k, reward_min).
     """
 
     def __init__(self, env: gym.Env, reward_min: float) -> None:

@@ -126,11 +126,16 @@ def new_run(algo: str, env: EnvSpec | str, out: Path, seed: int = 0, use_preset:
 def check_goal_settings(run: RunConfig, cfg, env) -> None:
     """Settings that need (or cannot take) a goal environment: ``stop_at_success`` reads an evaluation's
     success rate, which only a goal environment reports; HER samples complete episodes only, so its
-    warm-up must hold a minibatch of them. A TinyRLError says what to change."""
+    warm-up must hold a minibatch of them, and it recomputes rewards per env step, so it takes no action
+    repeat. A TinyRLError says what to change."""
     goal = is_goal_env(env)
     if run.stop_at_success is not None and not goal:
         raise TinyRLError(f"stop_at_success = {run.stop_at_success}: {run.env.id} is not a goal environment and "
                           "reports no success rate; stop on the mean return with stop_at (--stop-at) instead")
+    if goal and run.her != "none" and run.env.action_repeat != 1:
+        raise TinyRLError(f"action_repeat = {run.env.action_repeat}: HER recomputes each transition's reward from "
+                          "one env step's achieved goal, not from the repeated steps' sum; use action_repeat 1 "
+                          "with HER (or --run-set her=none)")
     episode = env.spec.max_episode_steps if env.spec is not None else None
     if goal and run.her != "none" and episode:
         # the first gradient step: the first multiple of update_every at or after the warm-up's end

@@ -89,6 +89,9 @@ def _loop(run_dir: Path, run: RunConfig, env, agent, progress: bool, save_change
     logs = {run_dir / "progress.csv": progress_columns(agent, goal_env),
             run_dir / "episodes.csv": episode_columns(goal_env)}
     cut_logs(logs, step, save_changes)
+    if run.env.action_repeat != 1 and step == 0:
+        note(f"action_repeat = {run.env.action_repeat}: each of the {run.steps:,} steps is {run.env.action_repeat} "
+             "env steps; every count in the logs is of these agent steps, the time limit of env steps")
     if step >= run.steps:
         note(f"the run in {run_dir} is already at step {step} of {run.steps}; nothing to do (extend it "
              f"with --resume {run_dir} --steps N)")
