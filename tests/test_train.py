@@ -227,7 +227,33 @@ def test_plot_compare_labels_runs_by_their_path_below_a_common_folder(tmp_path):
         runs.append(run)
     fig = draw_runs(runs, compare=True)
     assert [ln.get_label() for ln in fig.axes[0].lines] == ["a/s0", "b/s0"]
+    assert fig.axes[0].get_xlabel() == "environment steps"
     plt.close(fig)
+
+
+def test_a_run_with_an_action_repeat_is_drawn_against_env_steps(tmp_path):
+    """A run that repeats each action twice logs agent steps: its curve (and its ± std band) lands at twice
+    its logged steps beside a run without a repeat; a folder without a readable config.json counts 1."""
+    import matplotlib.pyplot as plt
+
+    from tinyrl.curves import env_steps_per_step
+    from tinyrl.plot import draw_runs
+
+    plain, repeated = tmp_path / "plain", tmp_path / "repeated"
+    for run, repeat in ((plain, 1), (repeated, 2)):
+        run.mkdir()
+        (run / "progress.csv").write_text("step,eval_mean,eval_std\n10,1,0.5\n20,2,0.5\n")
+        (run / "config.json").write_text(json.dumps({"run": {"env": {"id": "X-v0", "action_repeat": repeat}}}))
+    fig = draw_runs([plain, repeated], compare=True)
+    assert [ln.get_xdata().tolist() for ln in fig.axes[0].lines] == [[10, 20], [20, 40]]
+    assert "action_repeat" in fig.axes[0].get_xlabel()
+    plt.close(fig)
+    fig = draw_runs([repeated])
+    (band,) = fig.axes[0].collections
+    assert band.get_paths()[0].vertices[:, 0].min() == 20 and band.get_paths()[0].vertices[:, 0].max() == 40
+    plt.close(fig)
+    (plain / "config.json").write_text("{not json")
+    assert env_steps_per_step(plain) == env_steps_per_step(tmp_path) == 1
 
 
 def test_plot_one_and_several_runs(tmp_path):

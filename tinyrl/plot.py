@@ -15,7 +15,7 @@ import numpy as np
 
 from .baseline import BASELINES, read_baseline
 from .checkpoint import atomic_write
-from .curves import read_curve
+from .curves import env_steps_per_step, read_curve
 from .errors import TinyRLError
 from .stats import band_label, interval95
 from .sweep.folder import config_steps, load_sweep, sweep_runs
@@ -37,14 +37,17 @@ def draw_runs(runs: Sequence[str | os.PathLike], metric: str = "eval_mean", titl
     One run: its curve, and for eval_mean a band of ± the evaluation episodes' std where progress.csv
     has eval_std. Several: each run as a thin line, their mean (``mean_ci_band``) as a thick one with
     the 95 % band around it — the runs are taken as seeds of one setting. ``compare``: runs of
-    different settings instead, each its own labelled line, no mean and no band.
+    different settings instead, each its own labelled line, no mean and no band. The x axis is env
+    steps: a run with an action repeat k logs agent steps, drawn at k times their step
+    (``curves.env_steps_per_step``), so that it lines up with runs without one.
     The caller closes the figure (``matplotlib.pyplot.close(fig)``).
     """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    curves = [read_curve(r, metric) for r in runs]
+    repeats = [env_steps_per_step(r) for r in runs]       # agent steps -> env steps for runs with a repeat
+    curves = [(s * k, v) for (s, v), k in zip((read_curve(r, metric) for r in runs), repeats)]
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     if compare:                     # label each by its path below the runs' common folder (sweep: SETTING/sN)
         paths = [Path(r).resolve() for r in runs]
@@ -54,7 +57,8 @@ def draw_runs(runs: Sequence[str | os.PathLike], metric: str = "eval_mean", titl
     elif len(curves) == 1:
         ax.plot(*curves[0], lw=1.8, label=Path(runs[0]).name)
         if metric == "eval_mean" and _has_column(runs[0], "eval_std"):   # shade ± std over eval episodes
-            std_at = dict(zip(*(a.tolist() for a in read_curve(runs[0], "eval_std"))))
+            std_steps, std_values = read_curve(runs[0], "eval_std")
+            std_at = dict(zip((std_steps * repeats[0]).tolist(), std_values.tolist()))
             steps, mean = curves[0]
             has_std = np.array([s in std_at for s in steps.tolist()], bool)   # (steps,): a row may lack a std
             std = np.array([std_at[s] for s in steps[has_std].tolist()])
@@ -66,7 +70,8 @@ def draw_runs(runs: Sequence[str | os.PathLike], metric: str = "eval_mean", titl
         grid, mean, half, label = mean_ci_band(curves)
         ax.plot(grid, mean, lw=2, color="tab:blue", label=f"mean of {len(curves)} runs")
         ax.fill_between(grid, mean - half, mean + half, alpha=0.25, color="tab:blue", label=label)
-    ax.set_xlabel("environment steps")
+    ax.set_xlabel("environment steps" if set(repeats) == {1} else
+                  "environment steps (a run's steps × its action_repeat)")
     ax.set_ylabel({"eval_mean": "greedy evaluation return",
                    "eval_success": "greedy success rate"}.get(metric, metric))
     ax.set_title(title or ", ".join(sorted({Path(r).name for r in runs}))[:80])
