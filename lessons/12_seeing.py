@@ -637,20 +637,28 @@ else:
     print("skipped: no committed pixel policy yet (see above)")
 
 # %% [markdown]
-# ### The walker from pixels: what a frame does not show
+# ### The walker from pixels: what a frame must show
 #
 # The same agent and encoder on BipedalWalker-v3 (`tinyrl train td3 --env BipedalWalker-v3 --env-set
 # pixels=true`) first needs a crop: the camera keeps the hull a fifth of the way across a 600 × 400
 # render, so squeezed whole the walker would be a few pixels of a 32 × 32 frame. The preset keeps rows
 # 40–85 % and columns 0–40 % (`EnvSpec.crop`), where the walker fills the frame
-# (`results/td3-BipedalWalker-v3-pixels/what_the_agent_sees.png`). Trained for 312k env steps (85
-# minutes), it learned to stand until the time limit, not to walk: −84.8 on 100 fresh episodes, where
-# random actions score −98 and the state-based TD3 walks past 290 by 140k. One reason, measured there:
-# in that crop the sky never changes and the ground has no texture, so how fast the walker moves is in
-# almost no pixel; only its legs tell. Pendulum's frames hold everything its state does; the walker's do not.
+# (`results/td3-BipedalWalker-v3-pixels/what_the_agent_sees.png`). With a frame every env step, trained for
+# 312k env steps (85 minutes), it learned to stand until the time limit, not to walk: −84.8 on 100 fresh
+# episodes, where random actions score −98 and the state-based TD3 walks past 290 by 140k. Measured with the
+# state policy walking (`results/frame_motion.py`): in the crop the sky never changes, and away from the
+# walker only the ground's bumpy edge moves, by 3.65 gray levels between the oldest and newest of three
+# frames. The reward pays for forward speed, and the frames barely show it.
+#
+# The fix was the one DrQ-v2 uses everywhere: **repeat each action twice** (`--env-set action_repeat=2`,
+# now in the preset). The same three frames then span 4 env steps, and the edge moves 6.61 gray levels
+# across them; a walk is 800 decisions instead of 1,600, and a core-hour covers twice the env steps. Trained
+# for 93 minutes (454k env steps), it walks: its 5-episode evaluations passed 100 at 250k env steps and 180
+# at 350k (`results/td3-BipedalWalker-v3-pixels/curve-vs-state.png`).
 #
 # **Question (what a frame must show).** Which entries of the walker's 24-number state can you read
-# from three stacked frames of the crop, and which not at all? What would you change in the framing?
+# from three stacked frames of the crop, and which not at all? Besides the repeat, what else would put the
+# walker's speed into the pixels?
 
 # %%
 reveal(12, "what a frame must show")

@@ -1,6 +1,6 @@
 """What a pixel policy sees: the render, the part of it that is kept (the spec's crop), and the stacked
 frames the network reads at one moment of a greedy episode, with the motion between the oldest and the
-newest frame.
+newest frame. Frame times are in env steps: with an action repeat k the stacked frames are k env steps apart.
 
     python results/what_the_agent_sees.py results/td3-BipedalWalker-v3-pixels --step 120 --seed 100 \\
         --out results/td3-BipedalWalker-v3-pixels/what_the_agent_sees.png
@@ -61,7 +61,7 @@ def main(argv=None) -> int:
     except (ValueError, TinyRLError) as e:
         parser.error(str(e))
 
-    k, c = spec.frame_stack, 1 if spec.grayscale else 3
+    k, c, r = spec.frame_stack, 1 if spec.grayscale else 3, spec.action_repeat   # frames r env steps apart
     fig, axes = plt.subplots(1, k + 2, figsize=(2.6 * (k + 2) + 1.4, 3.0),
                              gridspec_kw={"width_ratios": [1.6] + [1] * (k + 1)})
     axes[0].imshow(render)
@@ -74,15 +74,17 @@ def main(argv=None) -> int:
     for i in range(k):
         frame = obs[..., i * c:(i + 1) * c]
         axes[i + 1].imshow(frame[..., 0] if c == 1 else frame, cmap="gray", vmin=0, vmax=255)
-        axes[i + 1].set_title(f"frame t − {k - 1 - i}" if i < k - 1 else "frame t (newest)", fontsize=8)
+        axes[i + 1].set_title(f"frame t − {(k - 1 - i) * r}" if i < k - 1 else "frame t (newest)", fontsize=8)
     motion = obs[..., (k - 1) * c].astype(int) - obs[..., 0].astype(int)
     axes[k + 1].imshow(motion, cmap="coolwarm", vmin=-120, vmax=120)
-    axes[k + 1].set_title(f"frame t − frame t − {k - 1} (motion)", fontsize=8)
+    axes[k + 1].set_title(f"frame t − frame t − {(k - 1) * r} (motion)", fontsize=8)
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.suptitle(f"{spec.id} from pixels: {k} stacked {spec.frame_size}×{spec.frame_size} frames, step {args.step} "
-                 f"of a greedy episode (seed {args.seed}), policy {resolve_policy_path(args.run).name}", fontsize=9)
+    every = f", one every {r} env steps (action repeat)" if r > 1 else ""
+    fig.suptitle(f"{spec.id} from pixels: {k} stacked {spec.frame_size}×{spec.frame_size} frames{every}, agent step "
+                 f"{args.step} of a greedy episode (seed {args.seed}), policy {resolve_policy_path(args.run).name}; "
+                 "t in env steps", fontsize=9)
     fig.tight_layout()
     fig.savefig(args.out, dpi=120)
     print(f"wrote {args.out}")

@@ -149,13 +149,16 @@ PIXEL_PRESETS: dict[tuple[str, str], dict[str, dict]] = {
     # BipedalWalker-v3 from pixels: the flat walker's TD3 preset (γ 0.98, the −10 floor, 10k random steps)
     # with the Pendulum encoder and update above, on 32×32 frames of the part of the 600×400 render where
     # the walker is: rows 40–85 %, columns 0–40 % (the camera keeps the hull a fifth of the way across;
-    # squeezed whole, the walker would be a few pixels). Five greedy episodes every 25k steps, as an
-    # episode from pixels costs a render and an encoder pass per step. Chosen for time (a budget of about
-    # three core-hours); results/td3-BipedalWalker-v3-pixels holds the run and what it scored.
+    # squeezed whole, the walker would be a few pixels), and each action applied twice (DrQ-v2's action
+    # repeat, arXiv:2107.09645): the stacked frames then span 4 env steps, which doubles the motion they
+    # show (results/frame_motion.py), and a core-hour covers twice the env steps. Without the repeat the
+    # same preset learned to stand, never to walk (results/attempts/td3-BipedalWalker-v3-pixels-no-repeat);
+    # with it, it walks (results/td3-BipedalWalker-v3-pixels). Steps count agent steps (2 env steps each).
+    # Five greedy episodes every 25k, as an episode from pixels costs a render and an encoder pass per step.
     ("td3", "BipedalWalker-v3"): {
         "agent": dict(batch_size=128, update_every=2, encoder_channels=16, encoder_layers=3, random_shift=2),
         "run": dict(steps=500_000, eval_every=25_000, eval_episodes=5, buffer_size=500_000),
-        "env": dict(frame_size=32, crop=(0.4, 0.85, 0.0, 0.4)),
+        "env": dict(frame_size=32, crop=(0.4, 0.85, 0.0, 0.4), action_repeat=2),
     },
 }
 

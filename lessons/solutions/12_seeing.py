@@ -87,11 +87,13 @@ ANSWERS = {
     "what a frame must show": """Readable from the stack: the hull's angle and its angular velocity (the
         hull's tilt and how it changes across the frames), the four joint angles and their speeds (the
         legs' segments), and the two leg contacts (a foot on the ground line). Not readable at all: the
-        ten lidar distances (drawn on only some renders, and the ground ahead is outside the crop), and
-        the hull's horizontal and vertical velocity except through the legs: the camera follows the
-        hull, the crop's sky never changes and the ground has no texture, so nothing in the picture moves
-        when the walker does. The reward is mostly forward speed, so the critic has to infer the one
-        thing it is paid for. Keeping the clouds in the frame (they move at half the ground's speed), a
-        wider crop with the terrain's bumps, larger frames, or a longer stack would all put motion back
-        into pixels.""",
+        ten lidar distances (drawn on only some renders, and the ground ahead is outside the crop).
+        Barely readable: the hull's horizontal and vertical velocity. The camera follows the hull, so the
+        walker stays put in the frame; the crop's sky never changes, and the only thing that moves with
+        the walk is the ground's bumpy edge, a few gray levels in one or two rows (3.65 between frames 2
+        env steps apart, measured by results/frame_motion.py). The reward is mostly forward speed, so the
+        critic has to infer from the legs the one thing it is paid for. What puts motion back into the
+        pixels: frames further apart in time — an action repeat (6.61 gray levels at 4 env steps apart;
+        with a repeat of 2 the preset walks) or a longer stack — or the clouds kept in the crop (they
+        move at half the ground's speed), or larger frames, where a bump is more than a pixel.""",
 }
