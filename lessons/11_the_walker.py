@@ -231,6 +231,12 @@ figure(fig, "11_walker.png")
 # more is not measured. What is measured is where the walker stopped falling. `results/hardcore_falls.py`
 # ran seed 0's policies at 200k steps and at its 1.02M best on the same 100 courses (episode seeds
 # 100–199), and `falls.json` counts the falls at each kind of obstacle per obstacle of that kind reached.
+#
+# SAC with the same two settings (`results/sac-BipedalWalkerHardcore-v3/`, one seed, stopped at 849k
+# steps) passed 150 on the same kind of 100-episode evaluation at 520k steps, and its final policy scores
+# 222.5, with 40 of 100 episodes above 300 where no TD3 episode here reached 300. RL Zoo's SAC, without the
+# floor and with a fixed α = 0.005, scored 4.4 after 10M. One SAC seed is not a verdict on the two agents,
+# and, as for TD3, no run here isolates which setting made the difference.
 
 # %%
 HARDCORE = REPO / "results" / "td3-BipedalWalkerHardcore-v3"
