@@ -234,9 +234,10 @@ figure(fig, "11_walker.png")
 #
 # SAC with the same two settings (`results/sac-BipedalWalkerHardcore-v3/`, one seed, stopped at 849k
 # steps) passed 150 on the same kind of 100-episode evaluation at 520k steps, and its final policy scores
-# 222.5, with 40 of 100 episodes above 300 where no TD3 episode here reached 300. RL Zoo's SAC, without the
-# floor and with a fixed α = 0.005, scored 4.4 after 10M. One SAC seed is not a verdict on the two agents,
-# and, as for TD3, no run here isolates which setting made the difference.
+# 222.5, with 40 of 100 episodes above 300, where no TD3 evaluation episode here reached 300 (its best:
+# 297.9). RL Zoo's SAC, without the floor and with a fixed α = 0.005, scored 4.4 after 10M. One SAC seed
+# is not a verdict on the two agents, and, as for TD3, no run here isolates which setting made the
+# difference.
 
 # %%
 HARDCORE = REPO / "results" / "td3-BipedalWalkerHardcore-v3"

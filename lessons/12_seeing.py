@@ -652,7 +652,7 @@ else:
 #
 # The fix was the one DrQ-v2 uses everywhere: **repeat each action twice** (`--env-set action_repeat=2`,
 # now in the preset). The same three frames then span 4 env steps, and the edge moves 6.61 gray levels
-# across them; a walk is 800 decisions instead of 1,600, and a core-hour covers twice the env steps. Trained
+# across them; a walk is 800 decisions instead of 1,600, and a core-hour covered 1.3× the env steps. Trained
 # for 93 minutes (454k env steps), it walks: its 5-episode evaluations passed 100 at 250k env steps and 180
 # at 350k (`results/td3-BipedalWalker-v3-pixels/curve-vs-state.png`).
 #

@@ -152,9 +152,10 @@ PIXEL_PRESETS: dict[tuple[str, str], dict[str, dict]] = {
     # the walker is: rows 40–85 %, columns 0–40 % (the camera keeps the hull a fifth of the way across;
     # squeezed whole, the walker would be a few pixels), and each action applied twice (DrQ-v2's action
     # repeat, arXiv:2107.09645): the stacked frames then span 4 env steps, which doubles the motion they
-    # show (results/frame_motion.py), and a core-hour covers twice the env steps. Without the repeat the
-    # same preset learned to stand, never to walk (results/attempts/td3-BipedalWalker-v3-pixels-no-repeat);
-    # with it, it walks (results/td3-BipedalWalker-v3-pixels). Steps count agent steps (2 env steps each).
+    # show (results/frame_motion.py), and a core-hour covered 1.3× the env steps (81 env steps/s against 61).
+    # Without the repeat the same preset learned to stand, never to walk
+    # (results/attempts/td3-BipedalWalker-v3-pixels-no-repeat); with it, it walks
+    # (results/td3-BipedalWalker-v3-pixels). Steps count agent steps (2 env steps each).
     # Five greedy episodes every 25k, as an episode from pixels costs a render and an encoder pass per step.
     ("td3", "BipedalWalker-v3"): {
         "agent": dict(batch_size=128, update_every=2, encoder_channels=16, encoder_layers=3, random_shift=2),
