@@ -156,9 +156,12 @@ def test_each_check_rejects_every_other_committed_policy():
     """Pair every committed policy with every record of the same environment that is not its own (TD3's
     walker policy with DDPG's eval.json, DDPG's best snapshot with DDPG's final eval.json, …): the hash
     check and the behaviour check, in both its forms, must each reject the pair. Where the policy's own
-    record's median lies outside the range of the other record, the loose returns check alone must
-    reject the pair too, so that it is seen to bite and not carried by the probes. Re-runs are shared with the test
-    above, so this costs no extra episodes."""
+    record lies clearly outside the range of the other record — its median, and all but at most one of the
+    first EPISODES episodes the re-run replays (so that one episode moved by another CPU still leaves a
+    majority outside) — the loose returns check alone must reject the pair too, so that it is seen to
+    bite and not carried by the probes. (A bimodal record, SAC's on Hardcore, can have its median
+    outside and most of its first episodes inside.) Re-runs are shared with the test above, so this
+    costs no extra episodes."""
     policies = {folder / p: load_record(folder, w) for folder in RESULTS for w, p in RECORDS.items()}
     wrong_pairs = by_returns = 0
     for folder, which in PAIRS:
@@ -173,7 +176,9 @@ def test_each_check_rejects_every_other_committed_policy():
             for exact in (True, False):
                 with pytest.raises(AssertionError, match="differ"):
                     check_behaviour(policy, record, name, exact)
-            if not min(record["returns"]) <= np.median(own["returns"]) <= max(record["returns"]):
+            low, high = min(record["returns"]), max(record["returns"])
+            first = np.array(own["returns"][:EPISODES])
+            if not low <= np.median(own["returns"]) <= high and ((first >= low) & (first <= high)).sum() <= 1:
                 by_returns += 1
                 with pytest.raises(AssertionError, match="re-run episodes differ"):
                     check_returns(rerun(policy, record["env"], record["seed"]), record, name, exact=False)
