@@ -243,8 +243,7 @@ def test_a_run_with_an_action_repeat_is_drawn_against_env_steps(tmp_path):
     for run, repeat in ((plain, 1), (repeated, 2)):
         run.mkdir()
         (run / "progress.csv").write_text("step,eval_mean,eval_std\n10,1,0.5\n20,2,0.5\n")
-        (run / "config.json").write_text(json.dumps({"agent": {}, "run": {"env": {"id": "X-v0",
-                                                                                  "action_repeat": repeat}}}))
+        (run / "config.json").write_text(json.dumps({"run": {"env": {"id": "X-v0", "action_repeat": repeat}}}))
     fig = draw_runs([plain, repeated], compare=True)
     assert [ln.get_xdata().tolist() for ln in fig.axes[0].lines] == [[10, 20], [20, 40]]
     assert "action_repeat" in fig.axes[0].get_xlabel()

@@ -8,6 +8,7 @@ Reading is forgiving of what a kill leaves (a last line without its line end) an
 from __future__ import annotations
 
 import csv
+import json
 import os
 from pathlib import Path
 
@@ -43,15 +44,15 @@ def read_curve(run_dir: str | os.PathLike, metric: str = "eval_mean") -> tuple[n
 
 def env_steps_per_step(run_dir: str | os.PathLike) -> int:
     """How many environment steps one of the run's logged steps is: its spec's ``action_repeat`` (config.json's
-    run.env, read by ``train.folder.read_config`` as every command reads it), 1 without a readable
-    config.json. Curves of runs with different repeats are drawn against env steps = step · this."""
-    from .envs import EnvSpec
-    from .train.folder import read_config
-
+    run.env), 1 without a repeat or without a config.json. Curves of runs with different repeats are drawn
+    against env steps = step · this."""
+    path = Path(run_dir) / "config.json"
     try:
-        return EnvSpec.coerce(read_config(Path(run_dir))["run"]["env"]).action_repeat
-    except (TinyRLError, ValueError, KeyError):
+        env = json.loads(path.read_text())["run"]["env"]
+    except (OSError, ValueError, KeyError, TypeError):
         return 1
+    repeat = env.get("action_repeat", 1) if isinstance(env, dict) else 1
+    return repeat if isinstance(repeat, int) and not isinstance(repeat, bool) and repeat >= 1 else 1
 
 
 def _point(row: dict, metric: str, where: str) -> tuple[int, float] | None:
