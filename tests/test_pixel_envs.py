@@ -20,9 +20,14 @@ def test_pixel_fields_round_trip_default_and_are_checked():
     old = EnvSpec.from_dict({"id": "Pendulum-v1", "kwargs": {}, "reward_min": None})     # a config.json from before
     assert (old.pixels, old.frame_size, old.grayscale, old.frame_stack) == (False, 84, True, 3)
     assert spec.without_training_wrappers().pixels          # evaluation reads pixels too
-    for bad in ({"pixels": "yes"}, {"frame_size": 0}, {"frame_stack": 2.5}, {"grayscale": 1}):
+    for bad in ({"pixels": "yes"}, {"frame_size": 0}, {"frame_stack": 2.5}, {"grayscale": 1}, {"action_repeat": 0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             EnvSpec.from_dict({"id": "Pendulum-v1", **bad})
+        with pytest.raises(ValueError, match=f"invalid setting {next(iter(bad))} ="):     # built directly too
+            EnvSpec("Pendulum-v1", **bad)
+    direct = EnvSpec("Pendulum-v1", reward_min=-10, pixels=True, crop=[0, 1, 0, 0.5])      # canonical types
+    assert direct == EnvSpec.from_dict(direct.to_dict()) and direct.crop == (0.0, 1.0, 0.0, 0.5)
+    assert type(direct.reward_min) is float
 
 
 def test_a_crop_is_checked_recorded_and_keeps_its_part_of_the_frame():

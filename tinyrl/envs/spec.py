@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from numbers import Real
 from typing import Any
 
@@ -95,14 +95,21 @@ class EnvSpec:
                                 "0 ≤ left < right ≤ 1")}
 
     def __post_init__(self) -> None:
+        """Every field checked against ``VALID`` and held in its canonical type (a crop list becomes a tuple,
+        an int reward_min a float), however the spec was built: ``EnvSpec("Pendulum-v1", frame_size=0)`` is a
+        one-line ValueError here, not a crash inside a wrapper. Then the one rule between fields."""
+        given = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name, value in check_values("environment", given, self.VALID).items():
+            object.__setattr__(self, name, value)               # frozen: set once, here, as dataclasses do
         if self.crop is not None and not self.pixels:      # else it would be recorded and silently unused
             raise ValueError("crop is a part of the rendered frame, for pixel observations only: add pixels=true "
                              "(--env-set pixels=true) or drop the crop")
 
     @classmethod
     def from_dict(cls, values: dict) -> EnvSpec:
-        """A spec from config.json's dict (each field checked against ``VALID``; a ValueError names the
-        first bad one). Fields a config.json from before them lacks get their defaults."""
+        """A spec from config.json's dict (each field checked against ``VALID``, as ``__post_init__`` checks
+        every spec; a ValueError names the first bad one, an unknown name lists the known ones). Fields a
+        config.json from before them lacks get their defaults."""
         if not isinstance(values, dict):
             raise ValueError(f"the environment spec {values!r} must be a dict with an 'id'")
         if "id" not in values:
