@@ -5,7 +5,8 @@ success rate (goal tasks) or a mean return.
         --out results/attempts/sac-FetchPush-v4-s1/snapshot_evals.json
 
 Reads RUN/snapshots/policy-STEP.npz (``keep_snapshots``, on by default), evaluates every one from --from on
-with ``tinyrl.evaluate.eval_policy_path`` (episode i reset with --seed + i, as ``tinyrl eval`` does), and
+(to --to, inclusive: two processes, one core each, can split a long run's snapshots between them) with
+``tinyrl.evaluate.eval_policy_path`` (episode i reset with --seed + i, as ``tinyrl eval`` does), and
 writes one JSON record: the command, the episodes and seed, each snapshot's success rate (or None), mean
 and standard deviation of its return, the first step at or above --at-least (on the success rate when the
 environment reports one, on the mean return otherwise), the wall-clock and the machine's fingerprint.
@@ -24,25 +25,27 @@ from tinyrl.machine import fingerprint
 SNAPSHOT = re.compile(r"policy-(\d+)\.npz$")
 
 
-def snapshots(run: Path, start: int) -> list[tuple[int, Path]]:
-    """(step, path) of RUN/snapshots/policy-STEP.npz with STEP ≥ start, in step order."""
+def snapshots(run: Path, start: int, stop: int | None = None) -> list[tuple[int, Path]]:
+    """(step, path) of RUN/snapshots/policy-STEP.npz with start ≤ STEP (≤ stop, if given), in step order."""
     found = [(int(m.group(1)), p) for p in (run / "snapshots").glob("policy-*.npz") if (m := SNAPSHOT.search(p.name))]
-    return sorted(s for s in found if s[0] >= start)
+    return sorted(s for s in found if s[0] >= start and (stop is None or s[0] <= stop))
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path, help="a run folder with snapshots/")
     parser.add_argument("--from", dest="start", type=int, default=0, help="the first step to evaluate")
+    parser.add_argument("--to", dest="stop", type=int, default=None, help="the last step to evaluate (default: all)")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=100)
     parser.add_argument("--at-least", type=float, required=True,
                         help="report the first snapshot whose success rate (or mean return) is ≥ this")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
-    found = snapshots(args.run, args.start)
+    found = snapshots(args.run, args.start, args.stop)
     if not found:
-        parser.error(f"{args.run}/snapshots holds no policy-STEP.npz with STEP ≥ {args.start}; "
+        upto = "" if args.stop is None else f" and ≤ {args.stop}"
+        parser.error(f"{args.run}/snapshots holds no policy-STEP.npz with STEP ≥ {args.start}{upto}; "
                      "was the run made with keep_snapshots off?")
     if not args.out.parent.is_dir():
         parser.error(f"--out {args.out}: there is no folder {args.out.parent}; make it first")

@@ -13,6 +13,8 @@ def test_snapshot_evals_records_each_snapshot_and_the_first_to_pass(tmp_path):
     run = finished_tiny_run(tmp_path / "run")                     # snapshots at 200 and 400 steps
     s = results_script("snapshot_evals")
     assert [step for step, _ in s.snapshots(run, 0)] == [200, 400] and [t for t, _ in s.snapshots(run, 201)] == [400]
+    assert [t for t, _ in s.snapshots(run, 0, 399)] == [200]
+    assert [t for t, _ in s.snapshots(run, 200, 400)] == [200, 400]
     out = tmp_path / "evals.json"
     assert s.main([str(run), "--from", "200", "--episodes", "2", "--seed", "7", "--at-least=-1e9",
                    "--out", str(out)]) == 0
@@ -25,3 +27,5 @@ def test_snapshot_evals_records_each_snapshot_and_the_first_to_pass(tmp_path):
     assert json.loads(out.read_text())["first_at_least_0"] is None              # Pendulum's returns are < 0
     with pytest.raises(SystemExit):
         s.main([str(run), "--from", "600", "--at-least", "0", "--out", str(out)])   # no snapshot that late
+    with pytest.raises(SystemExit):
+        s.main([str(run), "--from", "201", "--to", "399", "--at-least", "0", "--out", str(out)])   # none between
