@@ -56,8 +56,8 @@ PRESETS: dict[tuple[str, str], dict[str, dict]] = {
     # against the two problems lesson 11 measures — rewards floored at −10 in training (a fall costs −100)
     # and γ = 0.99 (stairs take ~100 steps) — plus RL Baselines3 Zoo's Hardcore SAC's τ = 0.01 and 1M buffer
     # (DLR-RM/rl-baselines3-zoo, hyperparams/sac.yml; its SAC scored 4.4 ± 103.9 after 10M steps, with a
-    # fixed α = 0.005 and no floor). α stays learned, as on flat ground (322.7 there). Seed 0 passed 150 on
-    # 100 fresh episodes at 520k steps (results/sac-BipedalWalkerHardcore-v3, README).
+    # fixed α = 0.005 and no floor). α stays learned, as on flat ground (322.7 there). Seeds 0 and 1 passed 150 on
+    # 100 fresh episodes at 520k and 320k steps (results/sac-BipedalWalkerHardcore-v3, README).
     ("sac", "BipedalWalkerHardcore-v3"): {
         "agent": dict(hidden=(256, 256), actor_lr=7.3e-4, critic_lr=7.3e-4, alpha_lr=7.3e-4, gamma=0.99,
                       tau=0.01, batch_size=256, start_steps=10_000),
