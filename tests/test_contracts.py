@@ -15,6 +15,7 @@ from tinyrl import contracts
 from tinyrl.agents import AGENTS
 from tinyrl.buffers import ReplayBuffer
 from tinyrl.envs import EnvRunner
+from tinyrl.episode_filter import EpisodeFilter
 from tinyrl.her import HERBuffer
 from tinyrl.nn import MLP, Linear
 from tinyrl.optim import SGD, Adam
@@ -101,7 +102,8 @@ def goal_reward(achieved_goal, desired_goal, info):
 
 def buffers():
     return {"ReplayBuffer": ReplayBuffer(OBS, ACT, 100),
-            "HERBuffer": HERBuffer(OBS, GOAL, ACT, 100, 10, goal_reward, strategy="future", k=4)}
+            "HERBuffer": HERBuffer(OBS, GOAL, ACT, 100, 10, goal_reward, strategy="future", k=4),
+            "EpisodeFilter": EpisodeFilter(ReplayBuffer(OBS, ACT, 100), 0.0, 0.1, np.random.default_rng(0))}
 
 
 def agent(algo):
@@ -109,7 +111,7 @@ def agent(algo):
     return agent_cls(OBS, ACT, cfg_cls(hidden=(7, 6)), seed=0, buffer=ReplayBuffer(OBS, ACT, 100))
 
 
-@pytest.mark.parametrize("name", ["ReplayBuffer", "HERBuffer"])
+@pytest.mark.parametrize("name", ["ReplayBuffer", "HERBuffer", "EpisodeFilter"])
 def test_buffers_keep_the_buffer_contract(name):
     buf = buffers()[name]
     assert isinstance(buf, contracts.Buffer)

@@ -175,3 +175,22 @@ def test_a_killed_and_resumed_parameter_noise_run_is_the_uninterrupted_run(tmp_p
     assert len(landed) == 4 and landed[0][2] == 0, landed
     _assert_same_run(ref, run)
     assert "noise/sigma" in load_npz(run / "checkpoint.npz")[0]
+
+
+def test_a_killed_and_resumed_episode_filter_run_is_the_uninterrupted_run(tmp_path):
+    """The same with an episode filter (``filter_return``): the episode it holds back, its counts and its
+    generator must be in the checkpoint, which every 457 steps lands inside a 200-step Pendulum episode."""
+    template = new_run("sac", "Pendulum-v1", tmp_path / "template", agent_overrides=SMALL,
+                       run_overrides={"steps": 2500, "eval_every": 1000, "eval_episodes": 1, "log_every": 100,
+                                      "checkpoint_every": 457, "filter_return": -1100.0, "filter_keep": 0.3})
+    run = tmp_path / "run"
+    shutil.copytree(template, run)
+    assert _run_with_kills(run, 0, None) == []
+    kept, dropped = load_npz(run / "checkpoint.npz")[0]["buffer/filter/counts"]
+    assert kept > 0 and dropped > 0, (kept, dropped)       # the filter did drop episodes in this run
+    ref = run.rename(tmp_path / "reference")
+    shutil.copytree(template, run)
+    landed = _run_with_kills(run, 3, random.Random(3))
+    print(f"episode filter: kills (signal, last row step, checkpoint step): {landed}")
+    assert len(landed) == 3 and landed[0][2] == 0, landed
+    _assert_same_run(ref, run)

@@ -8,7 +8,8 @@ Reinforcement Learning", arXiv:1712.00378).
 The buffer contract
 -------------------
 Every buffer in tinyrl (``ReplayBuffer`` here, ``tinyrl.her.HERBuffer``, and for pixel observations
-``tinyrl.frame_buffer.FrameReplayBuffer``, whose obs are images (N, H, W, k·C)) offers the same methods, so an
+``tinyrl.frame_buffer.FrameReplayBuffer``, whose obs are images (N, H, W, k·C), and
+``tinyrl.episode_filter.EpisodeFilter`` around a ``ReplayBuffer``) offers the same methods, so an
 agent holds ``self.buffer`` and never asks which kind it is (the same idea as Stable-Baselines3, whose
 ``ReplayBuffer`` and ``HerReplayBuffer`` share one sampling interface: DLR-RM/stable-baselines3,
 ``stable_baselines3/common/buffers.py`` and ``stable_baselines3/her/her_replay_buffer.py``):
@@ -98,6 +99,21 @@ def check_normalizer(normalizer, in_dim: int, who: str) -> None:
                          f"network inputs have size {in_dim}")
 
 
+def check_transition(obs: np.ndarray, action: np.ndarray, reward, next_obs: np.ndarray, obs_dim: int,
+                     act_dim: int) -> None:
+    """One flattened transition as a replay buffer stores it: obs and next_obs (obs_dim,), action
+    (act_dim,), all finite. A ValueError says which part is wrong."""
+    for name, x, dim in (("obs", obs, obs_dim), ("action", action, act_dim), ("next_obs", next_obs, obs_dim)):
+        if x.shape != (dim,):
+            raise ValueError(f"replay add: {name} has shape {x.shape}, expected ({dim},); "
+                             "add one transition at a time, flattened (a goal-env dict is stored "
+                             "as concat(observation, desired_goal))")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"replay add: {name} contains NaN or inf: {x}")
+    if not np.isfinite(reward):
+        raise ValueError(f"replay add: reward is {reward}; the environment returned a non-finite reward")
+
+
 class ReplayBuffer:
     """Fixed capacity; when full, ``add`` overwrites the oldest transition.
 
@@ -139,16 +155,7 @@ class ReplayBuffer:
         """Store one transition. ``truncated`` is accepted for the shared contract and not stored: a
         time-limit end still bootstraps from s′ (see the module docstring)."""
         obs, action, next_obs = flatten_obs(obs), np.asarray(action), flatten_obs(next_obs)
-        for name, x, dim in (("obs", obs, self.obs_dim), ("action", action, self.act_dim),
-                             ("next_obs", next_obs, self.obs_dim)):
-            if x.shape != (dim,):
-                raise ValueError(f"replay add: {name} has shape {x.shape}, expected ({dim},); "
-                                 "add one transition at a time, flattened (a goal-env dict is stored "
-                                 "as concat(observation, desired_goal))")
-            if not np.all(np.isfinite(x)):
-                raise ValueError(f"replay add: {name} contains NaN or inf: {x}")
-        if not np.isfinite(reward):
-            raise ValueError(f"replay add: reward is {reward}; the environment returned a non-finite reward")
+        check_transition(obs, action, reward, next_obs, self.obs_dim, self.act_dim)
         if self.normalizer is not None:
             self.normalizer.update(obs)                     # statistics of collected data only
         i = self.ptr

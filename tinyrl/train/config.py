@@ -3,7 +3,7 @@ building its agent, environment and replay buffer from them.
 
 The agent's own hyperparameters are in ``tinyrl.agents.base.AgentConfig``; the settings here are the
 run's: how long, how often to evaluate, log and checkpoint, and which replay buffer the agent learns
-from (its size, HER, input normalisation).
+from (its size, HER, input normalisation, an episode filter).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from ..agents import AGENTS
 from ..buffers import ReplayBuffer
 from ..encoder import make_encoder
 from ..envs import EnvSpec, input_dim, is_goal_env, make_env, obs_layout
+from ..episode_filter import EpisodeFilter
 from ..errors import TinyRLError
 from ..frame_buffer import FrameReplayBuffer
 from ..her import HERBuffer
@@ -25,8 +26,9 @@ from ..settings import FLAG, TEXT, Valid, check_values, choice, integer, number
 
 SEED_MAX = 2**64 - 1
 """The largest run seed. The generators take any integer ≥ 0 (``np.random.default_rng(seed)``, the
-buffer's ``default_rng([seed, 1])``, ``SeedSequence(seed, spawn_key=(i,))`` per episode), but a checkpoint
-holds the seed as an array (``EnvRunner.state_dict``), and NumPy's widest integer is uint64."""
+buffer's ``default_rng([seed, 1])``, an episode filter's ``default_rng([seed, 2])``,
+``SeedSequence(seed, spawn_key=(i,))`` per episode), but a checkpoint holds the seed as an array
+(``EnvRunner.state_dict``), and NumPy's widest integer is uint64."""
 
 
 ENV_SPEC = Valid("parsed", parse=EnvSpec.coerce,
@@ -73,6 +75,14 @@ class RunConfig:
     normalize_obs: bool | None = None
     """Normalise network inputs by running mean/std (clipped to ±5, as in HER's code). None: on for goal
     environments, off otherwise."""
+    filter_return: float | None = None
+    """Keep the episodes that went wrong (tinyrl.episode_filter): an episode whose training return (the
+    rewards after the spec's training wrappers, e.g. reward_min) is below this is always stored, any
+    other with probability ``filter_keep``. None: every episode is stored, as it happens. Vector
+    observations without HER only."""
+    filter_keep: float = 0.1
+    """With ``filter_return``: the probability of storing an episode whose training return is at least
+    ``filter_return``."""
     stop_at: float | None = None
     """Stop early once an evaluation's mean return is ≥ this (checked after each evaluation; the run can be
     resumed to go on). None: train all ``steps``."""
@@ -87,7 +97,8 @@ class RunConfig:
         "checkpoint_every": integer(1), "keep_snapshots": FLAG,
         "init_from": Valid("str", nullable=True), "buffer_size": integer(1),
         "her": choice("future", "final", "episode", "none"), "her_k": integer(0),
-        "normalize_obs": Valid("bool", nullable=True), "stop_at": number(nullable=True),
+        "normalize_obs": Valid("bool", nullable=True), "filter_return": number(nullable=True),
+        "filter_keep": number(0, 1), "stop_at": number(nullable=True),
         "stop_at_success": number(0, 1, nullable=True),
     }
 
@@ -112,12 +123,16 @@ BUFFER_SETTINGS = ("buffer_size", "her", "her_k", "normalize_obs")
 """The replay buffer's settings: run settings (only the buffer the run builds reads them). config.json
 files written before they moved here hold them under "agent" (``tinyrl.train.folder.migrate_config``)."""
 
+FILTER_SETTINGS = ("filter_return", "filter_keep")
+"""The episode filter's settings (``tinyrl.episode_filter``): run settings from the start, like the
+buffer's, so never under "agent" in any config.json."""
+
 
 def refuse_buffer_settings(agent_settings: dict, advice: str | None = None) -> None:
     """A buffer setting given as an agent one (``--set buffer_size=…``) is a one-line error naming the
     flag that sets it; ``advice`` (formatted with ``key``) replaces that message where there is no such
     flag (tinyrl bench)."""
-    for key in BUFFER_SETTINGS:
+    for key in (*BUFFER_SETTINGS, *FILTER_SETTINGS):
         if key in agent_settings:
             raise TinyRLError(advice.format(key=key) if advice else
                               f"{key} is a run setting, not an agent one: set it with --run-set {key}=... "
@@ -224,15 +239,20 @@ def _check_memory(buffer_size: int, obs_dim: int, act_dim: int, frame_bytes: int
                           f"more than this machine's {total / 1e9:.1f} GB of memory")
 
 
-def make_buffer(run: RunConfig, env, seed: int) -> ReplayBuffer | HERBuffer | FrameReplayBuffer | None:
+def make_buffer(run: RunConfig, env, seed: int
+                ) -> ReplayBuffer | HERBuffer | FrameReplayBuffer | EpisodeFilter | None:
     """The buffer a run learns from: for a goal environment HER's episode buffer (unless run.her is
     "none"); for pixel observations a FrameReplayBuffer (each frame once, ``buffer_size`` frames); else a
-    uniform ReplayBuffer; with the input normaliser when run.normalize_obs (None: on for goal
-    environments; pixels are scaled to [0, 1], never normalised). ``run`` is a RunConfig (its four
-    ``BUFFER_SETTINGS`` and its env spec). A buffer made here draws from its own generator, seeded from
-    the run's seed; the agent's checkpoint saves that generator's state with its own. None: the agent
-    builds its own uniform ReplayBuffer, drawing from its generator."""
+    uniform ReplayBuffer, behind an EpisodeFilter when run.filter_return is set; with the input normaliser
+    when run.normalize_obs (None: on for goal environments; pixels are scaled to [0, 1], never
+    normalised). ``run`` is a RunConfig (its ``BUFFER_SETTINGS`` and its env spec). A buffer made here
+    draws from its own generator, seeded from the run's seed; the agent's checkpoint saves that
+    generator's state with its own. None: the agent builds its own uniform ReplayBuffer, drawing from its
+    generator."""
     layout, goal_env = obs_layout(env), is_goal_env(env)
+    if run.filter_return is not None and (run.env.pixels or (goal_env and run.her != "none")):
+        raise TinyRLError("filter_return filters the episodes of a plain replay buffer: HER's episode buffer and "
+                          "the pixel frame buffer keep episodes their own way; drop filter_return (or use her=none)")
     if run.env.pixels:
         if run.normalize_obs or goal_env:
             raise TinyRLError("pixels=true trains from frames scaled to [0, 1]: drop normalize_obs (and HER's goal "
@@ -254,6 +274,9 @@ def make_buffer(run: RunConfig, env, seed: int) -> ReplayBuffer | HERBuffer | Fr
                              normalizer=normalizer)
         except ValueError as e:
             raise TinyRLError(f"HER buffer: {e}") from None
+    if run.filter_return is not None:          # uniform replay of the episodes an EpisodeFilter keeps
+        return EpisodeFilter(ReplayBuffer(obs_dim, act_dim, run.buffer_size, rng=rng, normalizer=normalizer),
+                             run.filter_return, run.filter_keep, np.random.default_rng([seed, 2]))
     if normalizer is not None:
         return ReplayBuffer(obs_dim, act_dim, run.buffer_size, rng=rng, normalizer=normalizer)
     return None                    # the agent builds its own uniform ReplayBuffer, drawing from its generator

@@ -141,9 +141,12 @@ def restore(run_dir: Path, run: RunConfig, env, agent) -> tuple[dict, EnvRunner]
 def _drop_partial_episode(buffer) -> None:
     """An episode buffer (HER) halfway through an episode that will not go on: forget the steps written
     so far (its slot is not sampleable until the episode closes), so the next episode starts the slot
-    afresh instead of growing past the time limit. A transition buffer has nothing to drop."""
+    afresh instead of growing past the time limit. An episode filter forgets the episode it holds back.
+    A transition buffer has nothing to drop."""
     if getattr(buffer, "step", 0):
         buffer.step = 0
+    if hasattr(buffer, "drop_episode"):
+        buffer.drop_episode()
 
 
 def cut_logs(logs: dict[Path, list[str]], step: int, save_changes: Callable | None) -> None:
