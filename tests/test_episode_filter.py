@@ -136,3 +136,19 @@ def test_the_filter_is_a_run_setting(tmp_path):
         with pytest.raises(TinyRLError, match=f"{key} is a run setting, not an agent one: set it with --run-set"):
             new_run("sac", "Pendulum-v1", tmp_path / key, agent_overrides={key: 0.5})
         assert not (tmp_path / key).exists()
+
+
+def test_a_filter_that_kept_too_little_for_a_batch_says_what_to_change(tmp_path):
+    """Every Pendulum episode returns more than −5,000 (about −1,900 at worst), so the threshold −5,000
+    with keep 0 drops them all: when updates start, one line says how many transitions were kept and
+    which settings to change, and the run's last checkpoint stays."""
+    run = new_run("td3", "Pendulum-v1", tmp_path / "run", agent_overrides={"hidden": [8], "start_steps": 400,
+                                                                             "batch_size": 32},
+                  run_overrides={"steps": 1000, "eval_every": 1000, "eval_episodes": 1, "checkpoint_every": 200,
+                                 "filter_return": -5000.0, "filter_keep": 0.0})
+    with pytest.raises(TinyRLError, match=r"stored 0 transitions \(0 episodes kept, 2 dropped\), fewer than a "
+                                          r"batch of 32: raise filter_return \(now -5000\)") as e:
+        train(run, progress=False)
+    assert "\n" not in str(e.value)
+    from tinyrl.checkpoint import load_npz
+    assert load_npz(run / "checkpoint.npz")[1]["step"] == 200          # the last one before step 400

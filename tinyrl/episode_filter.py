@@ -36,6 +36,7 @@ import json
 import numpy as np
 
 from .buffers import Batch, ReplayBuffer, check_transition, flatten_obs
+from .errors import TinyRLError
 
 
 class EpisodeFilter:
@@ -79,6 +80,13 @@ class EpisodeFilter:
         return self.inner.inputs(obs)
 
     def sample(self, batch_size: int) -> Batch:
+        """The inner buffer's uniform minibatch. Dropped episodes leave it fewer transitions than env
+        steps, so it can hold fewer than a batch when updates start: a TinyRLError then says so."""
+        if len(self.inner) < batch_size:
+            raise TinyRLError(f"the episode filter has stored {len(self.inner)} transitions ({self.kept} episodes "
+                              f"kept, {self.dropped} dropped), fewer than a batch of {batch_size}: raise "
+                              f"filter_return (now {self.below:g}) or filter_keep (now {self.keep:g}), or start "
+                              "updates later (start_steps)")
         return self.inner.sample(batch_size)
 
     def add(self, obs, action, reward, next_obs, terminated, truncated=False) -> None:
