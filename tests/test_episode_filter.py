@@ -147,8 +147,68 @@ def test_a_filter_that_kept_too_little_for_a_batch_says_what_to_change(tmp_path)
                   run_overrides={"steps": 1000, "eval_every": 1000, "eval_episodes": 1, "checkpoint_every": 200,
                                  "filter_return": -5000.0, "filter_keep": 0.0})
     with pytest.raises(TinyRLError, match=r"stored 0 transitions \(0 episodes kept, 2 dropped\), fewer than a "
-                                          r"batch of 32: raise filter_return \(now -5000\)") as e:
+                                          r"batch of 32: start a new run with a higher --run-set filter_return "
+                                          r"\(now -5000\).*a resume cannot change them") as e:
         train(run, progress=False)
     assert "\n" not in str(e.value)
     from tinyrl.checkpoint import load_npz
     assert load_npz(run / "checkpoint.npz")[1]["step"] == 200          # the last one before step 400
+
+
+def test_an_episode_that_will_not_go_on_is_forgotten():
+    """A resume that cannot replay the episode in progress starts a new one (tinyrl.train.loop): the steps
+    held back from the old one must not join it, or its return and length would be wrong."""
+    from tinyrl.train.loop import _drop_partial_episode
+
+    buf = make(below=5.0, keep=0.0)
+    for i in range(3):
+        buf.add(np.full(OBS, float(i)), np.zeros(ACT), 2.0, np.full(OBS, i + 1.0), False, False)
+    _drop_partial_episode(buf)
+    episode(buf, [1.0, 1.0], start=50.0)          # return 2 < 5: kept (with the old steps it would be 8)
+    assert (buf.kept, buf.dropped, len(buf)) == (1, 0, 2)
+    np.testing.assert_array_equal(buf.inner.obs[:2, 0], [50.0, 51.0])
+
+
+def test_the_normaliser_sees_only_kept_episodes_and_nbytes_counts_the_held_one():
+    from tinyrl.normalizer import Normalizer
+
+    inner = ReplayBuffer(OBS, ACT, 100, rng=np.random.default_rng(0), normalizer=Normalizer(OBS))
+    buf = EpisodeFilter(inner, 0.0, 0.0, np.random.default_rng(1))
+    empty = buf.nbytes
+    episode(buf, [1.0] * 4)                        # good, keep 0: dropped
+    episode(buf, [-1.0] * 3, start=10.0)           # kept
+    buf.add(np.full(OBS, 99.0), np.zeros(ACT), -1.0, np.zeros(OBS), False, False)   # held back
+    assert inner.normalizer.count == len(inner) == 3
+    np.testing.assert_allclose(inner.normalizer.mean, 11.0)          # obs 10, 11, 12: not 0–3, not 99
+    # the inner arrays are preallocated, so what grows is the one step held back: float32 obs, next_obs
+    # and action, a float64 reward, a bool
+    assert buf.nbytes - empty == 2 * OBS * 4 + ACT * 4 + 8 + 1
+
+
+def test_the_draws_do_not_take_numbers_from_the_minibatches():
+    """The keep-or-drop generator is the filter's own: sampling between episodes does not change which
+    episodes are kept."""
+    decisions = []
+    for sample_between in (False, True):
+        buf = make(below=0.0, keep=0.5)
+        for e in range(40):
+            episode(buf, [1.0, 1.0, 1.0], start=10.0 * e)
+            if sample_between and len(buf) >= 8:
+                buf.sample(8)
+        decisions.append((buf.kept, buf.dropped, buf.inner.obs[:len(buf), 0].tolist()))
+    assert decisions[0] == decisions[1]
+
+
+def test_settings_that_cannot_work_are_one_line_errors(tmp_path):
+    from gymnasium.envs.classic_control import PendulumEnv
+
+    from tinyrl.train.config import RunConfig, make_buffer
+
+    with pytest.raises(TinyRLError, match="filter_keep = 0.5 has no effect without filter_return") as e:
+        new_run("sac", "Pendulum-v1", tmp_path / "a", run_overrides={"filter_keep": 0.5})
+    assert "\n" not in str(e.value) and not (tmp_path / "a").exists()
+    run = RunConfig(algo="sac", env="Pendulum-v1", filter_return=0.0)
+    with pytest.raises(TinyRLError, match="has no time limit: give it one") as e:
+        make_buffer(run, PendulumEnv(), 0)                # made directly: no TimeLimit, no spec
+    assert "\n" not in str(e.value)
+    assert make_buffer(run, __import__("gymnasium").make("Pendulum-v1"), 0).keep == 0.1   # the default

@@ -6,27 +6,42 @@ already does well, and the few steps at a stump it still falls at are a small sh
 Dropping most of the episodes that went well raises that share without weighting any sample:
 
     episode e, with training return R_e = Σ_t r_t (the rewards the buffer is given, after the training
-    wrappers: the fall floored at ``reward_min``), is stored with probability
+    wrappers), is stored with probability
 
-        p(e) = 1            if R_e < R̄          (``filter_return``: an episode that fell or stalled)
+        p(e) = 1            if R_e < R̄          (``filter_return``)
         p(e) = p_keep       otherwise            (``filter_keep``)
 
 so in the buffer a good episode counts p_keep times as often as in the stream of experience, and every
 stored transition is still sampled uniformly (the minibatch is the inner buffer's).
 
-The idea is the one Wei & Ying's TD3-FORK uses to solve BipedalWalkerHardcore ("FORK: A Forward-Looking
-Actor for Model-Free Reinforcement Learning", 2021, arXiv:2010.01652; their notebook
-honghaow/FORK, BipedalWalkerHardcore/TD3_FORK_BipedalWalkerHardcore_Colab.ipynb keeps an episode when it
-fell or returned under 250, and another only now and then). Ours is stateless: a fixed p_keep, not their
-credit that grows with each fall.
+R_e is the *training* return: with a fall floored at ``reward_min`` = −10 (the walker presets), a fallen
+episode's R_e is its true return + 90. So R̄ separates falls from finishes only as far as their training
+returns do: on Hardcore a finished course earns about 290–310, and a fall late in the course (a true
+return above R̄ − 90) counts as good. Choose R̄ from the returns the run's own episodes.csv shows.
+
+Where the idea comes from: Wei & Ying's TD3-FORK solves BipedalWalkerHardcore with it, beside its forward
+model ("FORK: A Forward-Looking Actor for Model-Free Reinforcement Learning", 2021, arXiv:2010.01652;
+the notebook honghaow/FORK, BipedalWalkerHardcore/TD3_FORK_BipedalWalkerHardcore_Colab.ipynb). There an
+episode is stored when the walker fell or its true return was under 250; any other is stored with
+probability 1/2 while a credit is positive, the credit gaining 1 per fall and losing 10 per good episode
+stored; training rewards are −5 for a fall and 5 r otherwise.
+
+Deviations from that recipe, on purpose:
+  * stateless: a fixed p_keep, not the credit (so how many good episodes enter does not depend on how
+    many falls came before);
+  * the threshold is on the training return (above), not on a separate fall flag and the true return;
+  * the gradient steps do not change: the agent still makes them every env step, on what is stored
+    (FORK trains after each episode, and only its critic after an episode it did not store).
 
 What changes with it. An episode's transitions enter the inner buffer when the episode ends, all at once
-(or never), so the inner buffer's normaliser, if any, sees only kept episodes, and ``len`` grows at episode
-ends. The gradient steps do not change: the agent still makes them every env step, on what is stored.
-An episode still in progress is part of ``state_dict``, so a resumed run keeps it.
+(or never; an episode longer than the buffer keeps its last ``capacity`` steps), so the inner buffer's
+normaliser, if any, sees only kept episodes, and ``len`` grows at episode ends. With a fraction f of the
+env steps kept, a full buffer spans about 1/f times more env steps than without the filter: older, more
+off-policy data. An episode still in progress is part of ``state_dict``, so a resumed run keeps it.
 
 Contract: a ``tinyrl.contracts.Buffer`` around a ``tinyrl.buffers.ReplayBuffer`` (vector observations:
-HER's episode buffer and the pixel frame buffer have their own episode logic, and are refused).
+HER's episode buffer and the pixel frame buffer have their own episode logic, and are refused; so is an
+environment without a time limit, whose episode could be held back for ever).
 """
 
 from __future__ import annotations
@@ -84,9 +99,9 @@ class EpisodeFilter:
         steps, so it can hold fewer than a batch when updates start: a TinyRLError then says so."""
         if len(self.inner) < batch_size:
             raise TinyRLError(f"the episode filter has stored {len(self.inner)} transitions ({self.kept} episodes "
-                              f"kept, {self.dropped} dropped), fewer than a batch of {batch_size}: raise "
-                              f"filter_return (now {self.below:g}) or filter_keep (now {self.keep:g}), or start "
-                              "updates later (start_steps)")
+                              f"kept, {self.dropped} dropped), fewer than a batch of {batch_size}: start a new run "
+                              f"with a higher --run-set filter_return (now {self.below:g}) or filter_keep (now "
+                              f"{self.keep:g}), or a later --set start_steps (a resume cannot change them)")
         return self.inner.sample(batch_size)
 
     def add(self, obs, action, reward, next_obs, terminated, truncated=False) -> None:

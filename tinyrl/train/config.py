@@ -79,10 +79,10 @@ class RunConfig:
     """Keep the episodes that went wrong (tinyrl.episode_filter): an episode whose training return (the
     rewards after the spec's training wrappers, e.g. reward_min) is below this is always stored, any
     other with probability ``filter_keep``. None: every episode is stored, as it happens. Vector
-    observations without HER only."""
-    filter_keep: float = 0.1
+    observations without HER, in an environment with a time limit, only."""
+    filter_keep: float | None = None
     """With ``filter_return``: the probability of storing an episode whose training return is at least
-    ``filter_return``."""
+    ``filter_return``. None: 0.1 when filter_return is set (``DEFAULT_FILTER_KEEP``)."""
     stop_at: float | None = None
     """Stop early once an evaluation's mean return is ≥ this (checked after each evaluation; the run can be
     resumed to go on). None: train all ``steps``."""
@@ -98,12 +98,15 @@ class RunConfig:
         "init_from": Valid("str", nullable=True), "buffer_size": integer(1),
         "her": choice("future", "final", "episode", "none"), "her_k": integer(0),
         "normalize_obs": Valid("bool", nullable=True), "filter_return": number(nullable=True),
-        "filter_keep": number(0, 1), "stop_at": number(nullable=True),
+        "filter_keep": number(0, 1, nullable=True), "stop_at": number(nullable=True),
         "stop_at_success": number(0, 1, nullable=True),
     }
 
     def __post_init__(self) -> None:
         self.env = EnvSpec.coerce(self.env)      # RunConfig(env="Pendulum-v1") and config.json's dict too
+        if self.filter_keep is not None and self.filter_return is None:
+            raise ValueError(f"filter_keep = {self.filter_keep:g} has no effect without filter_return: set "
+                             "filter_return=... too, or drop filter_keep")
 
     @classmethod
     def from_dict(cls, values: dict) -> RunConfig:
@@ -124,8 +127,11 @@ BUFFER_SETTINGS = ("buffer_size", "her", "her_k", "normalize_obs")
 files written before they moved here hold them under "agent" (``tinyrl.train.folder.migrate_config``)."""
 
 FILTER_SETTINGS = ("filter_return", "filter_keep")
-"""The episode filter's settings (``tinyrl.episode_filter``): run settings from the start, like the
-buffer's, so never under "agent" in any config.json."""
+"""The episode filter's settings (``tinyrl.episode_filter``): run settings, as the buffer's are; they
+were never agent settings, so no config.json holds them under "agent"."""
+
+DEFAULT_FILTER_KEEP = 0.1
+"""filter_keep when filter_return is set and filter_keep is not."""
 
 
 def refuse_buffer_settings(agent_settings: dict, advice: str | None = None) -> None:
@@ -245,14 +251,21 @@ def make_buffer(run: RunConfig, env, seed: int
     "none"); for pixel observations a FrameReplayBuffer (each frame once, ``buffer_size`` frames); else a
     uniform ReplayBuffer, behind an EpisodeFilter when run.filter_return is set; with the input normaliser
     when run.normalize_obs (None: on for goal environments; pixels are scaled to [0, 1], never
-    normalised). ``run`` is a RunConfig (its ``BUFFER_SETTINGS`` and its env spec). A buffer made here
+    normalised). ``run`` is a RunConfig (its ``BUFFER_SETTINGS``, ``FILTER_SETTINGS`` and env spec). A buffer made here
     draws from its own generator, seeded from the run's seed; the agent's checkpoint saves that
     generator's state with its own. None: the agent builds its own uniform ReplayBuffer, drawing from its
     generator."""
     layout, goal_env = obs_layout(env), is_goal_env(env)
-    if run.filter_return is not None and (run.env.pixels or (goal_env and run.her != "none")):
-        raise TinyRLError("filter_return filters the episodes of a plain replay buffer: HER's episode buffer and "
-                          "the pixel frame buffer keep episodes their own way; drop filter_return (or use her=none)")
+    if run.filter_return is not None:
+        if run.env.pixels:
+            raise TinyRLError("filter_return filters the episodes of a plain replay buffer; the pixel frame buffer "
+                              "keeps episodes its own way: drop filter_return")
+        if goal_env and run.her != "none":
+            raise TinyRLError("filter_return filters the episodes of a plain replay buffer; HER's episode buffer "
+                              "keeps episodes its own way: drop filter_return, or add --run-set her=none")
+        if not (env.spec is not None and env.spec.max_episode_steps):
+            raise TinyRLError(f"filter_return holds each episode back until it ends, and {run.env.id} has no time "
+                              "limit: give it one (--env-kwargs '{\"max_episode_steps\": N}') or drop filter_return")
     if run.env.pixels:
         if run.normalize_obs or goal_env:
             raise TinyRLError("pixels=true trains from frames scaled to [0, 1]: drop normalize_obs (and HER's goal "
@@ -275,8 +288,9 @@ def make_buffer(run: RunConfig, env, seed: int
         except ValueError as e:
             raise TinyRLError(f"HER buffer: {e}") from None
     if run.filter_return is not None:          # uniform replay of the episodes an EpisodeFilter keeps
+        keep = DEFAULT_FILTER_KEEP if run.filter_keep is None else run.filter_keep
         return EpisodeFilter(ReplayBuffer(obs_dim, act_dim, run.buffer_size, rng=rng, normalizer=normalizer),
-                             run.filter_return, run.filter_keep, np.random.default_rng([seed, 2]))
+                             run.filter_return, keep, np.random.default_rng([seed, 2]))
     if normalizer is not None:
         return ReplayBuffer(obs_dim, act_dim, run.buffer_size, rng=rng, normalizer=normalizer)
     return None                    # the agent builds its own uniform ReplayBuffer, drawing from its generator
