@@ -194,6 +194,30 @@ def test_results_folders_are_complete():
             assert (folder / name).is_file(), f"{folder.name}/{name} is missing"
 
 
+# ---- held-out evaluations: results/<algo>-<env>/heldout/*.json -------------------------------------------
+# Policies chosen by their means on one set of episodes, evaluated again on another (a mean chosen as the
+# largest of many is biased upwards). Each record names its policy file beside the folder, or null where
+# that snapshot is not committed (its hash still names it).
+HELDOUT = sorted((Path(__file__).parent.parent / "results").glob("*/heldout/*.json"))
+
+
+@pytest.mark.parametrize("path", HELDOUT, ids=[f"{p.parent.parent.name}/{p.name}" for p in HELDOUT])
+def test_heldout_evaluation_is_of_the_policy_it_names_and_reproduces(path):
+    record, name = json.loads(path.read_text()), f"{path.parent.parent.name}/{path.name}"
+    returns = np.array(record["returns"])
+    assert record["episodes"] == returns.size == 100
+    assert record["mean"] == pytest.approx(returns.mean(), abs=1e-3) and record["seed"] != 100, (
+        f"{name}: a held-out evaluation uses other episodes than the records' seed 100")
+    assert "policy_file" in record, f"{name} names no policy_file (null where the policy is not committed)"
+    if record["policy_file"] is None:
+        return
+    policy = (path.parent / record["policy_file"]).resolve()
+    check_identity(policy, record, name)
+    if same_path_as(record):
+        check_behaviour(policy, record, name, exact=True)
+    check_behaviour(policy, record, name, exact=False)
+
+
 # ---- sweeps: results/sweep-<algo>-<env>/<setting>/s<seed>/, written by results/export_sweep.sh ----------
 SWEEP_RUNS = sorted(p.parent for p in (Path(__file__).parent.parent / "results").glob("sweep-*/*/s*/eval.json"))
 SWEEP_PAIRS = [(run, which) for run in SWEEP_RUNS for which in RECORDS]
