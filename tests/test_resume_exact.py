@@ -114,20 +114,27 @@ def _assert_same_run(ref, run):
     assert not list(run.glob("*.tmp")), "stale temporary files were left"
 
 
-@pytest.mark.parametrize("env_id,steps,kills,seed", [("Pendulum-v1", 2500, 4, 0), ("BipedalWalker-v3", 2500, 3, 1)])
-def test_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path, env_id, steps, kills, seed):
-    template = new_run("td3", env_id, tmp_path / "template", agent_overrides=SMALL,
-                       run_overrides={"steps": steps, "eval_every": 1000, "eval_episodes": 1, "log_every": 100,
-                                      "checkpoint_every": 457})
-    run = tmp_path / "run"              # both runs train in this folder (policy files no longer record it)
+def _train_uninterrupted_then_killed(template, tmp_path, kills, seed, label):
+    """Train a copy of ``template`` without a stop, then another copy with ``kills`` kills, in the same
+    folder (policy files no longer record it): -> (the reference run, the killed run). Checks that every
+    kill landed and the first before any checkpoint; the caller compares the two with _assert_same_run."""
+    run = tmp_path / "run"
     shutil.copytree(template, run)
     assert _run_with_kills(run, 0, None) == []
     ref = run.rename(tmp_path / "reference")
     shutil.copytree(template, run)
     landed = _run_with_kills(run, kills, random.Random(seed))
-    print(f"{env_id}: kills (signal, last row step, checkpoint step): {landed}")
+    print(f"{label}: kills (signal, last row step, checkpoint step): {landed}")
     assert len(landed) == kills and landed[0][2] == 0, landed       # the first before any checkpoint
-    _assert_same_run(ref, run)
+    return ref, run
+
+
+@pytest.mark.parametrize("env_id,steps,kills,seed", [("Pendulum-v1", 2500, 4, 0), ("BipedalWalker-v3", 2500, 3, 1)])
+def test_killed_and_resumed_run_is_the_uninterrupted_run(tmp_path, env_id, steps, kills, seed):
+    template = new_run("td3", env_id, tmp_path / "template", agent_overrides=SMALL,
+                       run_overrides={"steps": steps, "eval_every": 1000, "eval_episodes": 1, "log_every": 100,
+                                      "checkpoint_every": 457})
+    _assert_same_run(*_train_uninterrupted_then_killed(template, tmp_path, kills, seed, env_id))
 
 
 def test_a_checkpoint_from_before_exact_resume_still_resumes(tmp_path, capsys):
@@ -163,16 +170,9 @@ def test_a_killed_and_resumed_parameter_noise_run_is_the_uninterrupted_run(tmp_p
     template = new_run("td3", "Pendulum-v1", tmp_path / "template", agent_overrides=param,
                        run_overrides={"steps": 2500, "eval_every": 1000, "eval_episodes": 1, "log_every": 100,
                                       "checkpoint_every": 457})
-    run = tmp_path / "run"
-    shutil.copytree(template, run)
-    assert _run_with_kills(run, 0, None) == []
-    rows = _progress(run)
+    ref, run = _train_uninterrupted_then_killed(template, tmp_path, 4, 2, "parameter noise")
+    rows = _progress(ref)
     assert all(r["param_noise_sigma"] and r["param_noise_distance"] for r in rows if int(r["step"]) > 400), rows
-    ref = run.rename(tmp_path / "reference")
-    shutil.copytree(template, run)
-    landed = _run_with_kills(run, 4, random.Random(2))
-    print(f"parameter noise: kills (signal, last row step, checkpoint step): {landed}")
-    assert len(landed) == 4 and landed[0][2] == 0, landed
     _assert_same_run(ref, run)
     assert "noise/sigma" in load_npz(run / "checkpoint.npz")[0]
 
@@ -183,14 +183,7 @@ def test_a_killed_and_resumed_episode_filter_run_is_the_uninterrupted_run(tmp_pa
     template = new_run("sac", "Pendulum-v1", tmp_path / "template", agent_overrides=SMALL,
                        run_overrides={"steps": 2500, "eval_every": 1000, "eval_episodes": 1, "log_every": 100,
                                       "checkpoint_every": 457, "filter_return": -1100.0, "filter_keep": 0.3})
-    run = tmp_path / "run"
-    shutil.copytree(template, run)
-    assert _run_with_kills(run, 0, None) == []
-    kept, dropped = load_npz(run / "checkpoint.npz")[0]["buffer/filter/counts"]
+    ref, run = _train_uninterrupted_then_killed(template, tmp_path, 3, 3, "episode filter")
+    kept, dropped = load_npz(ref / "checkpoint.npz")[0]["buffer/filter/counts"]
     assert kept > 0 and dropped > 0, (kept, dropped)       # the filter did drop episodes in this run
-    ref = run.rename(tmp_path / "reference")
-    shutil.copytree(template, run)
-    landed = _run_with_kills(run, 3, random.Random(3))
-    print(f"episode filter: kills (signal, last row step, checkpoint step): {landed}")
-    assert len(landed) == 3 and landed[0][2] == 0, landed
     _assert_same_run(ref, run)
