@@ -102,8 +102,15 @@ class Optimizer(Protocol):
 class Buffer(Protocol):
     """Replay memory (``tinyrl.buffers`` states it in full); an agent holds one and never asks which kind."""
 
-    normalizer: Normalizer | None   # observation statistics applied in sample and inputs, or None
-    rng: np.random.Generator        # what sample draws with (the agent's own unless one was plugged in)
+    @property
+    def normalizer(self) -> Normalizer | None:
+        """Observation statistics applied in sample and inputs, or None (a plain attribute satisfies it)."""
+        ...
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """What sample draws with (the agent's own unless one was plugged in)."""
+        ...
 
     def add(self, obs: Any, action: np.ndarray, reward: float, next_obs: Any, terminated: bool,
             truncated: bool = False) -> None:

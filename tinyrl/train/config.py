@@ -15,6 +15,7 @@ import numpy as np
 
 from ..agents import AGENTS
 from ..buffers import ReplayBuffer
+from ..contracts import Buffer
 from ..encoder import make_encoder
 from ..envs import EnvSpec, input_dim, is_goal_env, make_env, obs_layout
 from ..episode_filter import EpisodeFilter
@@ -245,8 +246,7 @@ def _check_memory(buffer_size: int, obs_dim: int, act_dim: int, frame_bytes: int
                           f"more than this machine's {total / 1e9:.1f} GB of memory")
 
 
-def make_buffer(run: RunConfig, env, seed: int
-                ) -> ReplayBuffer | HERBuffer | FrameReplayBuffer | EpisodeFilter | None:
+def make_buffer(run: RunConfig, env, seed: int) -> Buffer | None:
     """The buffer a run learns from: for a goal environment HER's episode buffer (unless run.her is
     "none"); for pixel observations a FrameReplayBuffer (each frame once, ``buffer_size`` frames); else a
     uniform ReplayBuffer, behind an EpisodeFilter when run.filter_return is set; with the input normaliser
