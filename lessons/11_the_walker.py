@@ -236,13 +236,14 @@ figure(fig, "11_walker.png")
 # `results/attempts/sac-BipedalWalkerHardcore-v3-s1/`, seed 1, both 2M steps) passed 150 on the same
 # kind of 100-episode evaluation at 520k and 320k steps. Seed 0's best snapshot scores 271.2, with 61 of
 # its 100 episodes above 300, where no TD3 evaluation episode here reached 300 (its best: 297.9); seed
-# 1's scores 244.4; the final policies score 218.8 and 233.6, and neither seed improved after about 1M
-# steps. RL Zoo's SAC, without the floor and with a fixed α = 0.005, scored 4.4 after 10M. What is left
-# is mostly the falls: a fall ends the course with −100 on top of what the walk had earned so far, and
-# about three in ten of the final policies' episodes still fall, spread over stumps, pits, stairs and flat
-# ground (`falls.json` beside SAC's policy). A walker that finished every course as these finish theirs
-# would only just reach 300: seed 0's finished courses score 299.4 on average, seed 1's 307.0, so for
-# seed 0 "solved" asks for a cheaper gait as well. As for TD3, no run here isolates which setting made the difference.
+# 1's (the one its 10-episode training evaluations picked, at 1.84M) 244.4; the final policies score
+# 218.8 and 233.6, and neither seed's snapshots improved on 100 episodes after about 1M steps. RL Zoo's
+# SAC, without the floor and with a fixed α = 0.005, scored 4.4 after 10M. Most of what is left is the
+# falls: a fall ends the course with −100 on top of what the walk had earned so far, and about three in
+# ten of the final policies' episodes still fall, spread over stumps, pits, stairs and flat ground
+# (`falls.json` beside SAC's policy). Not all of it: seed 0's finished courses score 299.4 on average,
+# just short of 300, and seed 1's 307.0, so a seed-0-like walker that never fell would still need a gait
+# that loses less reward to torque and hull tilt on the way. As for TD3, no run here isolates which setting made the difference.
 
 # %%
 HARDCORE = REPO / "results" / "td3-BipedalWalkerHardcore-v3"
