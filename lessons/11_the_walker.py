@@ -243,7 +243,8 @@ figure(fig, "11_walker.png")
 # ten of the final policies' episodes still fall, spread over stumps, pits, stairs and flat ground
 # (`falls.json` beside SAC's policy). Not all of it: seed 0's finished courses score 299.4 on average,
 # just short of 300, and seed 1's 307.0, so a seed-0-like walker that never fell would still need a gait
-# that loses less reward to torque and hull tilt on the way. As for TD3, no run here isolates which setting made the difference.
+# that loses less reward to torque and hull tilt on the way. As for TD3, no run here isolates which
+# setting made the difference.
 
 # %%
 HARDCORE = REPO / "results" / "td3-BipedalWalkerHardcore-v3"
