@@ -206,8 +206,8 @@ def test_heldout_evaluation_is_of_the_policy_it_names_and_reproduces(path):
     record, name = json.loads(path.read_text()), f"{path.parent.parent.name}/{path.name}"
     returns = np.array(record["returns"])
     assert record["episodes"] == returns.size == 100
-    assert record["mean"] == pytest.approx(returns.mean(), abs=1e-3) and record["seed"] != 100, (
-        f"{name}: a held-out evaluation uses other episodes than the records' seed 100")
+    assert record["mean"] == pytest.approx(returns.mean(), abs=1e-3), f"{name}: mean is not its returns' mean"
+    assert record["seed"] != 100, f"{name}: a held-out evaluation uses other episodes than the records' seed 100"
     assert "policy_file" in record, f"{name} names no policy_file (null where the policy is not committed)"
     if record["policy_file"] is None:
         return
